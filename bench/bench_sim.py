@@ -49,6 +49,7 @@ def main() -> None:
     ap.add_argument("--scenes", default="filter-0,open")
     args = ap.parse_args()
     print(f"{'scene':>9} {'sheep':>5} {'envs':>5} {'env-steps/s':>12} {'vs 1 env':>9}")
+    target = {}
     for scene in args.scenes.split(","):
         for n in (3, 30):
             single = measure(1, n, args.seconds, scene)
@@ -56,6 +57,10 @@ def main() -> None:
             for b in (64, 256):
                 rate = measure(b, n, args.seconds, scene)
                 print(f"{scene:>9} {n:>5} {b:>5} {rate:>12,.0f} {rate / single:>8.1f}x")
+                if n == 3 and b == 64:
+                    target[scene] = rate / single
+    for scene, ratio in target.items():
+        print(f"target {scene}: 3 sheep, 64 envs >= 50x the single env: {'PASS' if ratio >= 50 else 'FAIL'} ({ratio:.1f}x)")
 
 
 if __name__ == "__main__":

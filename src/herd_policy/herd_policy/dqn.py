@@ -5,6 +5,11 @@
 - :func:`double_dqn_loss`: Huber loss of ``Q_online(s, a)`` against ``y``, weighted by the
   importance weights and averaged over the batch; also returns the TD errors ``y - Q(s, a)``
   for the replay priorities.
+- :func:`margin_loss`: DQfD's large-margin supervised loss on demonstration rows,
+  ``max_a [Q(s, a) + margin (a != a_E)] - Q(s, a_E)``, averaged over those rows;
+  :func:`softmax_loss`: the cross-entropy of ``softmax(Q / temperature)`` against the expert's
+  action, the alternative that learns here (the hinge moves only two Q-values per row and, from
+  a fresh network, stays at its degenerate point where all actions tie).
 - :class:`EpsilonSchedule`: 1.0 -> 0.5 -> 0.02 in two linear slopes, then constant.
 - :class:`Learner`: online and target :class:`~herd_policy.network.QNetwork`, Adam, gradient
   clipping, periodic hard target sync; ``update(batch)`` does one step on a replay batch.
@@ -50,12 +55,49 @@ def double_dqn_loss(online: nn.Module, target: nn.Module, obs: torch.Tensor, act
     Returns:
         ``loss`` (scalar, with gradient into ``online``) and ``td (B,)`` = ``y - Q(s, a)``, detached.
     """
+    loss, td, _ = _double_dqn_terms(online, target, obs, action, reward, next_obs, terminated, weights, gamma,
+                                    huber_delta)
+    return loss, td
+
+
+def _double_dqn_terms(online, target, obs, action, reward, next_obs, terminated, weights, gamma, huber_delta):
+    """(TD loss, td errors, all Q-values of ``obs``): the Q-values serve the margin loss too."""
     y = double_dqn_target(online, target, reward, next_obs, terminated, gamma)
-    q = online(obs).gather(1, action.long().unsqueeze(1)).squeeze(1).float()
+    q_all = online(obs).float()
+    q = q_all.gather(1, action.long().unsqueeze(1)).squeeze(1)
     per_sample = F.huber_loss(q, y, reduction="none", delta=huber_delta)
     if weights is not None:
         per_sample = per_sample * weights.float()
-    return per_sample.mean(), (y - q).detach()
+    return per_sample.mean(), (y - q).detach(), q_all
+
+
+def margin_loss(q_values: torch.Tensor, expert_action: torch.Tensor, demo: torch.Tensor,
+                margin: float = 0.8) -> torch.Tensor:
+    """DQfD's large-margin classification loss (Hester et al. 2018, eq. 2).
+
+    ``J_E = max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)`` with ``l = margin`` for ``a != a_E`` and 0
+    for the expert's action ``a_E``; it is 0 exactly when ``a_E`` beats every other action by at
+    least ``margin``. Averaged over the rows with ``demo (B,)`` = 1 (0 when there are none).
+    """
+    q = q_values.float()
+    a = expert_action.long().unsqueeze(1)
+    bonus = torch.full_like(q, float(margin)).scatter(1, a, 0.0)
+    per_row = (q + bonus).max(dim=1).values - q.gather(1, a).squeeze(1)
+    d = demo.float()
+    return (per_row * d).sum() / d.sum().clamp(min=1.0)
+
+
+def softmax_loss(q_values: torch.Tensor, expert_action: torch.Tensor, demo: torch.Tensor,
+                 temperature: float = 1.0) -> torch.Tensor:
+    """Cross-entropy of ``softmax(Q / temperature)`` against the expert's action, averaged over
+    the rows with ``demo (B,)`` = 1 (0 when there are none). ``temperature`` is in Q units: the
+    loss fades once the expert's action leads the others by a few temperatures."""
+    per_row = F.cross_entropy(q_values.float() / float(temperature), expert_action.long(), reduction="none")
+    d = demo.float()
+    return (per_row * d).sum() / d.sum().clamp(min=1.0)
+
+
+SUPERVISED_LOSSES = ("margin", "softmax")
 
 
 @dataclass(frozen=True)
@@ -124,6 +166,16 @@ class LearnerConfig:
     """``torch.compile`` the whole update (first call compiles for ~30 s)."""
     bf16: bool = False
     """bf16 autocast for the update's forward passes (validate on a learning curve first)."""
+    supervised: str = "margin"
+    """Supervised loss on demonstration rows: "margin" (:func:`margin_loss`, DQfD's) or
+    "softmax" (:func:`softmax_loss`)."""
+    margin: float = 0.8
+    """DQfD margin of the expert's action over the others, in Q units (Hester et al.: 0.8)."""
+    temperature: float = 1.0
+    """Temperature of :func:`softmax_loss`, in Q units."""
+    margin_weight: float = 1.0
+    """Weight of the supervised loss on demonstration rows (Hester et al.: 1; without
+    demonstrations in the batch the term is 0)."""
     seed: int = 0
     """Seed of the network initialisation (a forked torch RNG: the global one is untouched)."""
 
@@ -138,6 +190,12 @@ class LearnerConfig:
             raise ValueError(f"target_sync must be a positive integer, got {self.target_sync!r}")
         if not self.huber_delta > 0:
             raise ValueError(f"huber_delta must be > 0, got {self.huber_delta}")
+        if not (self.margin >= 0 and self.margin_weight >= 0):
+            raise ValueError(f"margin and margin_weight must be >= 0, got {self.margin}, {self.margin_weight}")
+        if self.supervised not in SUPERVISED_LOSSES:
+            raise ValueError(f"supervised must be one of {SUPERVISED_LOSSES}, got {self.supervised!r}")
+        if not self.temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {self.temperature}")
 
 
 def _adam(params, cfg: LearnerConfig) -> tuple[torch.optim.Adam, bool]:
@@ -185,11 +243,19 @@ class Learner:
         return torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x, device=self.device).to(dtype)
 
     # -- learning --------------------------------------------------------------------------
-    def _train_step(self, obs, action, reward, next_obs, terminated, weights):
+    def _train_step(self, obs, action, reward, next_obs, terminated, weights, label):
         cfg = self.config
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
-            loss, td = double_dqn_loss(self.online, self.target, obs, action, reward, next_obs, terminated,
-                                       weights, cfg.gamma, cfg.huber_delta)
+            loss, td, q_all = _double_dqn_terms(self.online, self.target, obs, action, reward, next_obs, terminated,
+                                                weights, cfg.gamma, cfg.huber_delta)
+            labelled = (label >= 0).float()
+            expert = label.clamp(min=0)
+            if cfg.supervised == "margin":
+                supervised = margin_loss(q_all, expert, labelled, cfg.margin)
+            else:
+                supervised = softmax_loss(q_all, expert, labelled, cfg.temperature)
+            if cfg.margin_weight > 0:
+                loss = loss + cfg.margin_weight * supervised
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         if cfg.grad_clip is not None:
@@ -197,23 +263,29 @@ class Learner:
         else:
             grad_norm = torch.zeros(())
         self.optimizer.step()
-        return loss.detach(), td, grad_norm.detach()
+        return loss.detach(), td, grad_norm.detach(), supervised.detach()
 
     def update(self, batch) -> dict:
         """One gradient step on ``batch`` (a ``ReplayBatch`` or anything with ``obs``,
-        ``action``, ``reward``, ``next_obs``, ``terminated`` and ``weights``; numpy or torch).
+        ``action``, ``reward``, ``next_obs``, ``terminated`` and ``weights``; numpy or torch;
+        an optional ``label (B,)`` gives an expert's action per row, -1 = none: labelled rows
+        get the supervised loss toward it).
 
-        Returns ``{"loss": float, "td": (B,) float32 numpy, "grad_norm": float, "synced": bool}``.
+        Returns ``{"loss": float, "td": (B,) float32 numpy, "grad_norm": float, "synced": bool,
+        "margin": float}`` (``margin`` = the supervised loss on the labelled rows, 0 without).
         """
-        loss, td, grad_norm = self._step(
+        label = getattr(batch, "label", None)
+        label = np.full(len(batch.action), -1, dtype=np.int64) if label is None else label
+        loss, td, grad_norm, supervised = self._step(
             self._obs(batch.obs), self._vec(batch.action, torch.int64), self._vec(batch.reward, torch.float32),
             self._obs(batch.next_obs), self._vec(batch.terminated, torch.float32),
-            self._vec(batch.weights, torch.float32))
+            self._vec(batch.weights, torch.float32), self._vec(label, torch.int64))
         self.updates += 1
         synced = self.updates % self.config.target_sync == 0
         if synced:
             self.sync_target()
-        return {"loss": float(loss), "td": td.float().cpu().numpy(), "grad_norm": float(grad_norm), "synced": synced}
+        return {"loss": float(loss), "td": td.float().cpu().numpy(), "grad_norm": float(grad_norm), "synced": synced,
+                "margin": float(supervised)}
 
     def sync_target(self) -> None:
         """Hard copy online -> target."""

@@ -8,7 +8,8 @@ Memory layout (why: a 20,000-transition buffer of ``(4, 84, 84)`` obs + next_obs
   ``s % F`` until ``F`` newer frames overwrite it: frame ``s`` is alive iff
   ``s >= frames_written - F``.
 - A ring of ``capacity`` transitions: ``obs_serial (capacity, 4)`` and ``next_serial
-  (capacity, 4)`` (frame serials, oldest first), ``action``, ``reward``, ``terminated`` and the
+  (capacity, 4)`` (frame serials, oldest first), ``action``, ``reward``, ``terminated``, an optional
+  expert ``label`` (the action an expert would take there; -1 = none) and the
   sum-tree priority. Sampling gathers the stacks from the frame ring.
 - Episode-aware de-duplication per environment stream: ``add`` remembers each stream's last
   ``next_obs`` serials. When the next ``obs`` of that stream equals them (the normal case) no
@@ -189,6 +190,7 @@ class ReplayBatch(NamedTuple):
     weights: np.ndarray  # (B,) float32 importance weights, max 1
     indices: np.ndarray  # (B,) int64 slots, for update_priorities
     beta: float
+    label: np.ndarray | None = None  # (B,) int64 expert action labels, -1 = none (None = no labels)
 
 
 class PrioritizedReplay:
@@ -211,6 +213,7 @@ class PrioritizedReplay:
         self.action = np.zeros(c.capacity, dtype=np.int64)
         self.reward = np.zeros(c.capacity, dtype=np.float32)
         self.terminated = np.zeros(c.capacity, dtype=bool)
+        self.label = np.full(c.capacity, -1, dtype=np.int64)
         self.alive = np.zeros(c.capacity, dtype=bool)
         self.tree = SumTree(c.capacity)
         self.frames_written = 0
@@ -252,7 +255,7 @@ class PrioritizedReplay:
                 out[k], fresh[k] = self._write_frame(stack[k]), True
         return out
 
-    def add(self, obs, action, reward, next_obs, terminated, truncated=None, env_ids=None) -> np.ndarray:
+    def add(self, obs, action, reward, next_obs, terminated, truncated=None, env_ids=None, labels=None) -> np.ndarray:
         """Store B transitions; returns their slots ``(B,)``.
 
         Args:
@@ -263,6 +266,7 @@ class PrioritizedReplay:
                 but the stream ends, like ``terminated``.
             env_ids: ``(B,)`` int stream ids (default ``0..B-1``): consecutive transitions of
                 one environment must use the same id.
+            labels: ``(B,)`` int expert actions for ``obs`` (-1 = none; default none).
 
         The ``next_obs`` of an episode's last transition is that episode's final observation
         (not the next episode's reset stack); the stream's next ``obs`` then starts afresh.
@@ -280,8 +284,9 @@ class PrioritizedReplay:
         terminated = np.asarray(terminated, dtype=bool).reshape(-1)
         truncated = np.zeros(b, dtype=bool) if truncated is None else np.asarray(truncated, dtype=bool).reshape(-1)
         env_ids = np.arange(b) if env_ids is None else np.asarray(env_ids, dtype=np.int64).reshape(-1)
+        labels = np.full(b, -1, dtype=np.int64) if labels is None else np.asarray(labels, dtype=np.int64).reshape(-1)
         for name, arr in (("action", action), ("reward", reward), ("terminated", terminated),
-                          ("truncated", truncated), ("env_ids", env_ids)):
+                          ("truncated", truncated), ("env_ids", env_ids), ("labels", labels)):
             if arr.shape != (b,):
                 raise ValueError(f"{name} must have shape ({b},), got {arr.shape}")
         if not np.all(np.isfinite(reward)):
@@ -301,6 +306,7 @@ class PrioritizedReplay:
             self.obs_serial[slot], self.next_serial[slot] = o, n
             self.min_serial[slot] = min(o.min(), n.min())
             self.action[slot], self.reward[slot], self.terminated[slot] = action[k], reward[k], terminated[k]
+            self.label[slot] = labels[k]
             self.alive[slot] = True
             slots[k] = slot
             self.added += 1
@@ -359,7 +365,7 @@ class PrioritizedReplay:
         fn = self.next_serial[idx] % self._f
         return ReplayBatch(self.frames[fo], self.action[idx].copy(), self.reward[idx].copy(),
                            self.frames[fn], self.terminated[idx].astype(np.float32), weights,
-                           idx.astype(np.int64), beta)
+                           idx.astype(np.int64), beta, self.label[idx].copy())
 
     def update_priorities(self, idx, td_errors) -> None:
         """Set priorities ``(|td| + eps) ** alpha`` for slots ``idx (M,)`` (evicted slots are skipped).
@@ -387,6 +393,7 @@ class PrioritizedReplay:
             "frames": self.frames[:used],
             "obs_serial": self.obs_serial, "next_serial": self.next_serial, "min_serial": self.min_serial,
             "action": self.action, "reward": self.reward, "terminated": self.terminated, "alive": self.alive,
+            "label": self.label,
             "priorities": self.tree.leaves(),
             "stream_ids": np.array(streams, dtype=np.int64),
             "stream_serials": np.array([self._streams[e] for e in streams], dtype=np.int64).reshape(len(streams), self.config.stack),
@@ -413,6 +420,7 @@ class PrioritizedReplay:
         self.frames[len(frames):] = 0
         for name in ("obs_serial", "next_serial", "min_serial", "action", "reward", "terminated", "alive"):
             getattr(self, name)[...] = state[name]
+        self.label[...] = state["label"] if "label" in state else -1  # files from before labels existed
         self.tree.tree[:] = 0.0
         self.tree.leaves()[:] = state["priorities"]
         self.tree.rebuild()

@@ -3,11 +3,15 @@
 One readable loop (CleanRL style) over a batched environment: act epsilon-greedily, store the
 transitions, one learner update per ``decisions_per_update`` decisions, greedy evaluation on
 held-out seeds every ``eval_every`` decisions, a checkpoint every ``checkpoint_every_s`` seconds.
+With ``demos.expert`` set (DQfD, ``herd_policy.demos``) the run first collects that expert's
+demonstrations and pre-trains on them, and every later batch mixes in ``demos.batch_fraction``
+of them.
 
 A run lives in ``<runs>/<regime>__seed<seed>/``: ``config.yaml``, ``checkpoint.pt`` (networks,
 optimizer, counters, RNG states, config hash) + ``replay.npz`` (buffer and priorities),
-``train.csv`` (episodes), ``eval.csv``, ``learning_curve.png`` and ``model.pt`` (the latest
-greedy policy as a shippable model file). Re-running the same command resumes where the last
+``demos.npz`` (demonstrations, with DQfD), ``train.csv`` (episodes), ``eval.csv``,
+``learning_curve.png``, ``model.pt`` (the latest greedy policy as a shippable model file) and
+``best_model.pt`` (the policy of the best greedy evaluation on the held-out seeds). Re-running the same command resumes where the last
 checkpoint stopped (episodes in flight restart); a different config is refused.
 """
 
@@ -28,6 +32,7 @@ import torch
 import yaml
 
 from herd_policy.controller import DQNController
+from herd_policy.demos import ExpertLabeller, collect_demos, expert_agreement, mix
 from herd_policy.dqn import Learner
 from herd_policy.env import HerdVecEnv
 from herd_policy.model import save_model
@@ -49,16 +54,19 @@ def _rng_state(rng: np.random.Generator) -> dict:
 
 
 def save_checkpoint(run: Path, cfg: TrainConfig, learner: Learner, replay: PrioritizedReplay, counters: dict,
-                    rngs: dict) -> None:
-    """Atomic: the replay and the checkpoint are written to temporaries and renamed together."""
+                    rngs: dict, demos: PrioritizedReplay | None = None) -> None:
+    """Atomic: the replay (and demonstrations) and the checkpoint are written to temporaries and
+    renamed together, the checkpoint last."""
     ckpt = {"format": CHECKPOINT_FORMAT, "config_hash": cfg.hash(), "learner": learner.state_dict(),
             "counters": dict(counters), "rngs": json.dumps({k: _rng_state(r) for k, r in rngs.items()}),
             "torch_rng": torch.get_rng_state()}
-    tmp_replay = run / "replay.npz.tmp"
-    replay.save(tmp_replay)
+    buffers = [(replay, "replay.npz")] + ([(demos, "demos.npz")] if demos is not None else [])
+    for buf, name in buffers:
+        buf.save(run / f"{name}.tmp")
     tmp = run / "checkpoint.pt.tmp"
     torch.save(ckpt, tmp)
-    tmp_replay.replace(run / "replay.npz")
+    for _, name in buffers:
+        (run / f"{name}.tmp").replace(run / name)
     tmp.replace(run / "checkpoint.pt")
 
 
@@ -73,10 +81,14 @@ def load_checkpoint(run: Path, cfg: TrainConfig) -> dict:
     if ckpt["config_hash"] != cfg.hash():
         raise CheckpointError(f"{path} was written with config hash {ckpt['config_hash']}, this config is "
                               f"{cfg.hash()}: refusing to mix runs (use another --runs directory or seed)")
-    try:
-        ckpt["replay"] = PrioritizedReplay.load(run / "replay.npz")
-    except Exception as err:
-        raise CheckpointError(f"replay file {run / 'replay.npz'} is corrupt or unreadable: {err}") from err
+    files = [("replay", "replay.npz")]
+    if cfg.demos.enabled and (run / "demos.npz").exists():  # absent: stopped while collecting, collect again
+        files.append(("demos", "demos.npz"))
+    for key, name in files:
+        try:
+            ckpt[key] = PrioritizedReplay.load(run / name)
+        except Exception as err:
+            raise CheckpointError(f"{key} file {run / name} is corrupt or unreadable: {err}") from err
     return ckpt
 
 
@@ -140,6 +152,21 @@ def plot_curves(run: Path) -> None:
     plt.close(fig)
 
 
+def _demo_replay_config(cfg: TrainConfig):
+    """The demonstration buffer: the replay's settings, sized to hold every demonstration."""
+    return dataclasses.replace(cfg.replay, capacity=cfg.demos.decisions)
+
+
+def _collect(cfg: TrainConfig, log) -> PrioritizedReplay:
+    demos = PrioritizedReplay(_demo_replay_config(cfg), rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 29])))
+    t0 = time.monotonic()
+    env = HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=cfg.seed + cfg.demos.seed_offset)
+    statuses = collect_demos(env, cfg.demos.expert, cfg.demos.decisions, demos, log)
+    log(f"  {len(demos):,} demonstrations of snapped '{cfg.demos.expert}' in {time.monotonic() - t0:.0f} s; "
+        f"finished episodes: {statuses}")
+    return demos
+
+
 def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
     torch.set_num_threads(cfg.threads)
     run = Path(runs) / cfg.run_name
@@ -147,13 +174,16 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
     cfg_file = run / "config.yaml"
     learner = Learner(None, cfg.learner)
     replay = PrioritizedReplay(cfg.replay, rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 3])))
+    demos: PrioritizedReplay | None = None
     act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 5]))
-    counters = {"decisions": 0, "updates": 0, "episodes": 0, "wall_s": 0.0, "next_eval": cfg.eval_every}
+    counters = {"decisions": 0, "updates": 0, "episodes": 0, "wall_s": 0.0, "next_eval": cfg.eval_every,
+                "pretrain_updates": 0, "best_eval": -1.0}
     env_seed = cfg.seed
     if resume and (run / "checkpoint.pt").exists():
         ckpt = load_checkpoint(run, cfg)
         learner.load_state_dict(ckpt["learner"])
         replay = ckpt["replay"]
+        demos = ckpt.get("demos")
         counters.update(ckpt["counters"])
         act_rng.bit_generator.state = json.loads(ckpt["rngs"])["act"]
         torch.set_rng_state(ckpt["torch_rng"])
@@ -161,41 +191,97 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         log(f"resumed {run} at {counters['decisions']} decisions, {counters['updates']} updates")
     else:
         cfg_file.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-        for name in ("train.csv", "eval.csv"):
+        for name in ("train.csv", "eval.csv", "demos.npz", "best_model.pt"):
             (run / name).unlink(missing_ok=True)
     log(f"run {cfg.run_name}  config hash {cfg.hash()}")
     for k, v in [("n_envs", cfg.n_envs), ("decisions/update", cfg.decisions_per_update), ("batch", cfg.batch_size),
                  ("lr", cfg.learner.lr), ("gamma", cfg.learner.gamma), ("replay", cfg.replay.capacity),
                  ("epsilon", f"{cfg.epsilon.start}->{cfg.epsilon.mid}@{cfg.epsilon.mid_step}->"
                              f"{cfg.epsilon.end}@{cfg.epsilon.end_step}"), ("scenarios", cfg.env.scenarios),
-                 ("max_steps", cfg.sim.episode.max_steps), ("sheep", cfg.sim.n_sheep)]:
+                 ("max_steps", cfg.sim.episode.max_steps), ("sheep", cfg.sim.n_sheep),
+                 ("demonstrations", f"{cfg.demos.decisions:,} of {cfg.demos.expert}, "
+                                    f"{cfg.demos.pretrain_updates:,} pre-training updates, "
+                                    f"{cfg.demos.batch_fraction:.0%} of batches" if cfg.demos.enabled else "none")]:
         log(f"  {k:>18}: {v}")
 
-    env = HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=env_seed)
-    meta = model_meta(cfg, learner.online)
-    train_csv = open(run / "train.csv", "a", newline="")
-    train_log = csv.writer(train_csv)
-    if train_csv.tell() == 0:
-        train_log.writerow(["decisions", "episode", "scenario", "seed", "status", "steps", "return", "epsilon"])
     stop = {"flag": False}
 
     def _stop(signum, frame):
         stop["flag"] = True
 
     old_handlers = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
-    obs = env.observation()
+    meta = model_meta(cfg, learner.online)
     t0 = time.monotonic()
     wall0 = counters["wall_s"]
     last_ckpt = t0
-    last_print = t0
-    start_decisions = counters["decisions"]
-    timing = {"env": 0.0, "learn": 0.0}
-    recent: list[float] = []
+
+    def checkpoint() -> None:
+        counters["wall_s"] = wall0 + time.monotonic() - t0
+        save_checkpoint(run, cfg, learner, replay, counters, {"act": act_rng}, demos)
+
+    def evaluate_and_log() -> None:
+        res = evaluate_greedy(learner.online, cfg, meta, cfg.eval_episodes, cfg.eval_seed, cfg.eval_max_steps)
+        new = not (run / "eval.csv").exists()
+        with open(run / "eval.csv", "a", newline="") as fh:
+            w = csv.writer(fh)
+            kinds = list(res)
+            if new:
+                w.writerow(["decisions"] + [f"{k}_success" for k in kinds] + [f"{k}_steps" for k in kinds])
+            w.writerow([counters["decisions"]] + [res[k]["success"] for k in kinds] + [res[k]["steps"] for k in kinds])
+        score = float(np.mean([v["success"] for v in res.values()]))
+        log(f"  eval @ {counters['decisions']:,}: " + ", ".join(f"{k} {v['success']:.2f}" for k, v in res.items()))
+        save_model(run / "model.pt", learner.online, cfg.env, cfg.to_dict(), cfg.hash(), counters["decisions"])
+        if score > counters["best_eval"]:
+            counters["best_eval"] = score
+            save_model(run / "best_model.pt", learner.online, cfg.env, cfg.to_dict(), cfg.hash(), counters["decisions"])
+            log(f"  best so far ({score:.3f}): {run / 'best_model.pt'}")
+
+    train_csv = None
     try:
+        # -- demonstrations and pre-training (DQfD) ------------------------------------------
+        if cfg.demos.enabled and demos is None:
+            demos = _collect(cfg, log)
+            checkpoint()
+            last_ckpt = time.monotonic()
+        if cfg.demos.enabled and counters["pretrain_updates"] < cfg.demos.pretrain_updates:
+            tp, margins, agree = time.monotonic(), [], []
+            while counters["pretrain_updates"] < cfg.demos.pretrain_updates and not stop["flag"]:
+                batch = demos.sample(cfg.batch_size, step=counters["decisions"])
+                out = learner.update(mix(None, batch))
+                demos.update_priorities(batch.indices, out["td"])
+                counters["pretrain_updates"] += 1
+                margins.append(out["margin"])
+                if counters["pretrain_updates"] % 1000 == 0:
+                    agree.append(expert_agreement(learner.q_values(batch.obs), batch.action))
+                    log(f"  pre-training {counters['pretrain_updates']:,} / {cfg.demos.pretrain_updates:,}: "
+                        f"margin loss {np.mean(margins[-1000:]):.3f}  expert agreement {agree[-1]:.2f}  "
+                        f"{counters['pretrain_updates'] / (time.monotonic() - tp):.0f} updates/s")
+                if time.monotonic() - last_ckpt > cfg.checkpoint_every_s:
+                    checkpoint()
+                    last_ckpt = time.monotonic()
+            if counters["pretrain_updates"] >= cfg.demos.pretrain_updates and cfg.eval_every:
+                evaluate_and_log()
+                plot_curves(run)
+
+        # -- acting and learning -----------------------------------------------------------
+        env = HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=env_seed)
+        train_csv = open(run / "train.csv", "a", newline="")
+        train_log = csv.writer(train_csv)
+        if train_csv.tell() == 0:
+            train_log.writerow(["decisions", "episode", "scenario", "seed", "status", "steps", "return", "epsilon"])
+        n_demo = int(round(cfg.batch_size * cfg.demos.batch_fraction)) if cfg.demos.enabled else 0
+        labeller = ExpertLabeller(env, cfg.demos.expert) if cfg.demos.enabled and cfg.demos.label_agent else None
+        obs = env.observation()
+        t_loop = time.monotonic()
+        last_print = t_loop
+        start_decisions = counters["decisions"]
+        timing = {"env": 0.0, "learn": 0.0}
+        recent: list[float] = []
         while counters["decisions"] < cfg.total_decisions and not stop["flag"]:
             eps = cfg.epsilon(counters["decisions"])
             actions = learner.act(obs, eps, act_rng)
             te = time.perf_counter()
+            labels = labeller.labels() if labeller is not None else None
             next_obs, reward, terminated, truncated, infos = env.step(actions)
             timing["env"] += time.perf_counter() - te
             stored_next = next_obs.copy()
@@ -207,51 +293,46 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                     recent.append(1.0 if ep["status"] == "success" else 0.0)
                     train_log.writerow([counters["decisions"], counters["episodes"], ep["scenario"], ep["seed"],
                                         ep["status"], ep["steps"], f"{ep['return']:.3f}", f"{eps:.4f}"])
-            replay.add(obs, actions, reward, stored_next, terminated, truncated, env_ids=np.arange(cfg.n_envs))
+                    if labeller is not None:
+                        labeller.start(i)
+            replay.add(obs, actions, reward, stored_next, terminated, truncated, env_ids=np.arange(cfg.n_envs),
+                       labels=labels)
             obs = next_obs
             counters["decisions"] += cfg.n_envs
             if counters["decisions"] >= cfg.learning_starts:
                 tl = time.perf_counter()
                 due = (counters["decisions"] - cfg.learning_starts) // cfg.decisions_per_update + 1 - counters["updates"]
                 for _ in range(max(0, due)):
-                    batch = replay.sample(cfg.batch_size, step=counters["decisions"])
-                    out = learner.update(batch)
-                    replay.update_priorities(batch.indices, out["td"])
+                    agent = replay.sample(cfg.batch_size - n_demo, step=counters["decisions"])
+                    demo = demos.sample(n_demo, step=counters["decisions"]) if n_demo else None
+                    out = learner.update(mix(agent, demo))
+                    replay.update_priorities(agent.indices, out["td"][:len(agent.action)])
+                    if demo is not None:
+                        demos.update_priorities(demo.indices, out["td"][len(agent.action):])
                     counters["updates"] += 1
                 timing["learn"] += time.perf_counter() - tl
             now = time.monotonic()
             if now - last_print > 30:
-                rate = (counters["decisions"] - start_decisions) / (now - t0)
+                rate = (counters["decisions"] - start_decisions) / (now - t_loop)
                 log(f"[{counters['decisions']:>9,} / {cfg.total_decisions:,}] eps {eps:.3f}  episodes "
                     f"{counters['episodes']}  success(last 100) {np.mean(recent[-100:]) if recent else 0:.2f}  "
-                    f"{rate:.0f} decisions/s  env {timing['env'] / (now - t0):.0%} learn "
-                    f"{timing['learn'] / (now - t0):.0%}")
+                    f"{rate:.0f} decisions/s  env {timing['env'] / (now - t_loop):.0%} learn "
+                    f"{timing['learn'] / (now - t_loop):.0%}")
                 last_print = now
                 train_csv.flush()
             if cfg.eval_every and counters["decisions"] >= counters["next_eval"]:
                 counters["next_eval"] += cfg.eval_every
-                res = evaluate_greedy(learner.online, cfg, meta, cfg.eval_episodes, cfg.eval_seed, cfg.eval_max_steps)
-                new = not (run / "eval.csv").exists()
-                with open(run / "eval.csv", "a", newline="") as fh:
-                    w = csv.writer(fh)
-                    kinds = list(res)
-                    if new:
-                        w.writerow(["decisions"] + [f"{k}_success" for k in kinds] + [f"{k}_steps" for k in kinds])
-                    w.writerow([counters["decisions"]] + [res[k]["success"] for k in kinds]
-                               + [res[k]["steps"] for k in kinds])
-                log(f"  eval @ {counters['decisions']:,}: " + ", ".join(f"{k} {v['success']:.2f}" for k, v in res.items()))
                 train_csv.flush()
-                save_model(run / "model.pt", learner.online, cfg.env, cfg.to_dict(), cfg.hash(), counters["decisions"])
+                evaluate_and_log()
                 plot_curves(run)
             if now - last_ckpt > cfg.checkpoint_every_s:
-                counters["wall_s"] = wall0 + now - t0
-                save_checkpoint(run, cfg, learner, replay, counters, {"act": act_rng})
+                checkpoint()
                 last_ckpt = now
                 log(f"  checkpoint at {counters['decisions']:,} decisions")
     finally:
-        train_csv.close()
-        counters["wall_s"] = wall0 + time.monotonic() - t0
-        save_checkpoint(run, cfg, learner, replay, counters, {"act": act_rng})
+        if train_csv is not None:
+            train_csv.close()
+        checkpoint()
         save_model(run / "model.pt", learner.online, cfg.env, cfg.to_dict(), cfg.hash(), counters["decisions"])
         plot_curves(run)
         for s, h in old_handlers.items():

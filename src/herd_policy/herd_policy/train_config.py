@@ -16,6 +16,7 @@ from pathlib import Path
 
 from herd_planner.params import PlannerParams
 from herd_policy.actions import ActionParams
+from herd_policy.demos import DemoConfig
 from herd_policy.dqn import EpsilonSchedule, LearnerConfig
 from herd_policy.env import EnvConfig
 from herd_policy.replay import ReplayConfig
@@ -57,6 +58,8 @@ class TrainConfig:
     learner: LearnerConfig = field(default_factory=LearnerConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     epsilon: EpsilonSchedule = field(default_factory=EpsilonSchedule)
+    demos: DemoConfig = field(default_factory=DemoConfig)
+    """Demonstrations (DQfD); the default (no expert) is the paper's plain double DQN."""
 
     def __post_init__(self):
         for name in ("total_decisions", "n_envs", "decisions_per_update", "batch_size", "eval_episodes",
@@ -109,13 +112,14 @@ def config_from_mapping(data: dict) -> TrainConfig:
         if key in env:
             env_kwargs[key] = _section(cls, env.pop(key), f"env.{key}")
     env_kwargs.update(env)
-    kwargs = {k: v for k, v in data.items() if k not in ("sim", "learner", "replay", "epsilon")}
+    kwargs = {k: v for k, v in data.items() if k not in ("sim", "learner", "replay", "epsilon", "demos")}
     return TrainConfig(
         sim=config_from_dict(data["sim"]) if "sim" in data else TrainConfig().sim,
         env=EnvConfig(**env_kwargs),
         learner=_section(LearnerConfig, data.get("learner"), "learner"),
         replay=_section(ReplayConfig, data.get("replay"), "replay"),
         epsilon=_section(EpsilonSchedule, data.get("epsilon"), "epsilon"),
+        demos=_section(DemoConfig, data.get("demos"), "demos"),
         **kwargs)
 
 

@@ -112,3 +112,68 @@ def test_learner_state_dict_round_trip_and_channels_last():
         Learner({"hidden": 32}).load_state_dict(state)
     act = b.act(obs, 0.0, np.random.default_rng(0))
     assert act.tolist() == np.argmax(b.q_values(obs), axis=1).tolist()
+
+
+def test_margin_loss_by_hand():
+    from herd_policy.dqn import margin_loss
+
+    q = torch.tensor([[1.0, 0.0, 0.0], [1.0, 0.5, 0.0], [0.0, 0.0, 0.0]])
+    a = torch.tensor([0, 0, 2])
+    # row 0: expert leads by 1 >= margin 0.8 -> 0; row 1: max(1, 0.5 + 0.8, 0.8) - 1 = 0.3;
+    # row 2: all tie -> margin 0.8. Row 2 is not a demonstration.
+    demo = torch.tensor([1.0, 1.0, 0.0])
+    assert float(margin_loss(q, a, demo, 0.8)) == pytest.approx((0.0 + 0.3) / 2)
+    assert float(margin_loss(q, a, torch.ones(3), 0.8)) == pytest.approx((0.0 + 0.3 + 0.8) / 3)
+    assert float(margin_loss(q, a, torch.zeros(3), 0.8)) == 0.0
+
+
+def test_softmax_loss_by_hand():
+    from herd_policy.dqn import softmax_loss
+
+    q = torch.tensor([[2.0, 0.0], [0.0, 0.0]])
+    a = torch.tensor([0, 1])
+    expected0 = -np.log(np.exp(1.0) / (np.exp(1.0) + 1.0))  # temperature 2: logits (1, 0)
+    assert float(softmax_loss(q, a, torch.tensor([1.0, 0.0]), 2.0)) == pytest.approx(expected0, rel=1e-6)
+    assert float(softmax_loss(q, a, torch.tensor([0.0, 1.0]), 2.0)) == pytest.approx(np.log(2.0), rel=1e-6)
+    assert float(softmax_loss(q, a, torch.zeros(2), 2.0)) == 0.0
+
+
+@pytest.mark.parametrize("supervised", ["margin", "softmax"])
+def test_supervised_term_teaches_the_experts_action(supervised):
+    """Repeated updates on one demonstration batch make the expert's actions the greedy ones."""
+    from herd_policy.demos import MixedBatch
+
+    rng = np.random.default_rng(0)
+    obs = rng.integers(0, 255, size=(16, 4, 84, 84), dtype=np.uint8)
+    expert = rng.integers(0, 8, size=16)
+    batch = MixedBatch(obs, expert, np.zeros(16, np.float32), obs, np.ones(16, np.float32),
+                       np.ones(16, np.float32), expert.astype(np.int64), 0)
+    learner = Learner(None, LearnerConfig(supervised=supervised, margin_weight=10.0, lr=1e-3, seed=1))
+    first = learner.update(batch)["margin"]
+    for _ in range(60):
+        last = learner.update(batch)["margin"]
+    assert last < 0.5 * first
+    assert np.mean(np.argmax(learner.q_values(obs), axis=1) == expert) >= 0.9
+    # Without labels the same batch has no supervised term.
+    assert learner.update(batch._replace(label=np.full(16, -1)))["margin"] == 0.0
+
+
+def test_labels_teach_even_when_the_taken_action_differs():
+    """DAgger rows: the learner took action 0, the expert says 5; the label is what is taught."""
+    from herd_policy.demos import MixedBatch
+
+    rng = np.random.default_rng(2)
+    obs = rng.integers(0, 255, size=(8, 4, 84, 84), dtype=np.uint8)
+    batch = MixedBatch(obs, np.zeros(8, np.int64), np.zeros(8, np.float32), obs, np.ones(8, np.float32),
+                       np.ones(8, np.float32), np.full(8, 5, np.int64), 8)
+    learner = Learner(None, LearnerConfig(supervised="softmax", margin_weight=10.0, lr=1e-3, seed=3))
+    for _ in range(40):
+        learner.update(batch)
+    assert np.all(np.argmax(learner.q_values(obs), axis=1) == 5)
+
+
+def test_learner_config_rejects_unknown_supervised_loss():
+    with pytest.raises(ValueError, match="supervised"):
+        LearnerConfig(supervised="hinge")
+    with pytest.raises(ValueError, match="temperature"):
+        LearnerConfig(temperature=0.0)

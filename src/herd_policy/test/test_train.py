@@ -48,6 +48,36 @@ def test_smoke_run_collects_updates_checkpoints_resumes_and_evaluates(tmp_path):
     assert results[0].steps == 50 and results[0].status == "timeout"
 
 
+def test_dqfd_run_collects_pretrains_mixes_and_resumes(tmp_path):
+    dqfd = {**TINY, "regime": "smoke-dqfd", "total_decisions": 128,
+            "demos": {"expert": "complex", "decisions": 48, "pretrain_updates": 6, "batch_fraction": 0.25,
+                      "label_agent": True},
+            "learner": {"target_sync": 20, "supervised": "softmax", "margin_weight": 10.0}}
+    cfg = config_from_mapping(dqfd)
+    assert cfg.hash() != config_from_mapping({**dqfd, "demos": {**dqfd["demos"], "expert": "simple"}}).hash()
+    lines = []
+    run = train(cfg, tmp_path, log=lines.append)
+    import torch
+
+    counters = torch.load(run / "checkpoint.pt", weights_only=False)["counters"]
+    assert counters["pretrain_updates"] == 6 and counters["updates"] == (128 - 64) // 4 + 1
+    assert (run / "demos.npz").is_file() and (run / "best_model.pt").is_file()
+    from herd_policy.replay import PrioritizedReplay
+
+    agent = PrioritizedReplay.load(run / "replay.npz")  # DAgger: the learner's transitions carry expert labels
+    assert agent.added == 128 and (agent.label[:128] >= 0).all() and (agent.label[:128] < 8).all()
+    assert any("48 demonstrations" in line for line in lines)
+    # eval rows: after pre-training (decisions 0) and at 128
+    assert [r.split(",")[0] for r in (run / "eval.csv").read_text().strip().splitlines()[1:]] == ["0", "128"]
+    lines.clear()
+    train(config_from_mapping({**dqfd, "total_decisions": 192}), tmp_path, log=lines.append)
+    assert not any("demonstrations of snapped" in line for line in lines)  # kept, not collected again
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["counters"]["decisions"] == 192
+    (run / "demos.npz").write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="demos.npz"):
+        train(config_from_mapping({**dqfd, "total_decisions": 256}), tmp_path, log=lambda *_: None)
+
+
 def test_resuming_with_a_different_config_is_refused(tmp_path):
     train(config_from_mapping({**TINY, "total_decisions": 64, "eval_every": 0}), tmp_path, log=lambda *_: None)
     other = config_from_mapping({**TINY, "total_decisions": 128, "eval_every": 0, "learner": {"lr": 3e-4}})
@@ -79,6 +109,9 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert cfg.env.scenarios == ("filter-0", "filter-1")
     assert cfg.sim.episode.violations and cfg.sim.episode.max_steps == 6000
     assert cfg.sim.randomization.fear is None and cfg.sim.randomization.cohesion.low == 3.0
+    dqfd = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd.yaml"))
+    assert dqfd.demos.expert == "complex" and dqfd.env == cfg.env and dqfd.sim == cfg.sim
+    assert not cfg.demos.enabled
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"learning_rate": 1}))
     with pytest.raises(ValueError, match="unknown key"):
