@@ -21,7 +21,7 @@ from herd_sim.params import SimConfig
 
 pytestmark = pytest.mark.ros
 
-_DOMAINS = iter(range(20, 60))  # other test files use 60-99 (bags), 120-209 (planner), 230
+_DOMAINS = iter(range(20, 60))  # other test files use 60-99 (bags), 100-119 (controller node), 120-209 (planner), 230
 
 
 def bringup(tmp_path, *args, timeout=120):
@@ -142,7 +142,10 @@ def _episode_summaries(env, timeout):
 def test_killing_the_controller_ends_the_episode_as_a_controller_loss(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(next(_DOMAINS)))
     ctl = _start([_exe("herd_baselines", "simple_rule")], env)
-    sim = _start([_exe("herd_sim", "simulator"), "--ros-args", "-p", "scenario:=open", "-p", "seed:=1",
+    # A scene the simple rule rarely finishes (fences-4-fixed: 0.06 in the paper), so the episode
+    # is still running when the listener has seen 20 answers (an open-field episode can end in
+    # ~2 s of lockstep, before the listener's first messages arrive).
+    sim = _start([_exe("herd_sim", "simulator"), "--ros-args", "-p", "scenario:=fences-4-fixed", "-p", "seed:=1",
                   "-p", "max_steps:=100000", "-p", "controller_loss_s:=1.0", "-p", "decision_timeout_s:=0.3"], env)
     killed = False
     try:

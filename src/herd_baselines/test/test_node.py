@@ -80,7 +80,7 @@ def test_shell_resets_on_a_new_episode_and_estimates_velocities():
 
 def _domain_id() -> int:
     env = os.environ.get("HERD_TEST_DOMAIN_ID")
-    return int(env) if env else 20 + os.getpid() % 80
+    return int(env) if env else 100 + os.getpid() % 20  # free range: e2e 20-59, bags 60-99, planner 120-209
 
 
 @pytest.mark.ros
