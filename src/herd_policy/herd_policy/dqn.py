@@ -61,7 +61,7 @@ def double_dqn_loss(online: nn.Module, target: nn.Module, obs: torch.Tensor, act
 
 
 def _double_dqn_terms(online, target, obs, action, reward, next_obs, terminated, weights, gamma, huber_delta):
-    """(TD loss, td errors, all Q-values of ``obs``): the Q-values serve the margin loss too."""
+    """(TD loss, td errors, all Q-values of ``obs``): the Q-values serve the supervised loss too."""
     y = double_dqn_target(online, target, reward, next_obs, terminated, gamma)
     q_all = online(obs).float()
     q = q_all.gather(1, action.long().unsqueeze(1)).squeeze(1)
@@ -167,7 +167,7 @@ class LearnerConfig:
     bf16: bool = False
     """bf16 autocast for the update's forward passes (validate on a learning curve first)."""
     supervised: str = "margin"
-    """Supervised loss on demonstration rows: "margin" (:func:`margin_loss`, DQfD's) or
+    """Supervised loss on labelled rows: "margin" (:func:`margin_loss`, DQfD's) or
     "softmax" (:func:`softmax_loss`)."""
     margin: float = 0.8
     """DQfD margin of the expert's action over the others, in Q units (Hester et al.: 0.8)."""
@@ -272,7 +272,7 @@ class Learner:
         get the supervised loss toward it).
 
         Returns ``{"loss": float, "td": (B,) float32 numpy, "grad_norm": float, "synced": bool,
-        "margin": float}`` (``margin`` = the supervised loss on the labelled rows, 0 without).
+        "supervised": float}`` (the supervised loss on the labelled rows, 0 without).
         """
         label = getattr(batch, "label", None)
         label = np.full(len(batch.action), -1, dtype=np.int64) if label is None else label
@@ -285,7 +285,7 @@ class Learner:
         if synced:
             self.sync_target()
         return {"loss": float(loss), "td": td.float().cpu().numpy(), "grad_norm": float(grad_norm), "synced": synced,
-                "margin": float(supervised)}
+                "supervised": float(supervised)}
 
     def sync_target(self) -> None:
         """Hard copy online -> target."""

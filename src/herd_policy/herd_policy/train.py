@@ -244,17 +244,17 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
             checkpoint()
             last_ckpt = time.monotonic()
         if cfg.demos.enabled and counters["pretrain_updates"] < cfg.demos.pretrain_updates:
-            tp, margins, agree = time.monotonic(), [], []
+            tp, supervised, agree = time.monotonic(), [], []
             while counters["pretrain_updates"] < cfg.demos.pretrain_updates and not stop["flag"]:
                 batch = demos.sample(cfg.batch_size, step=counters["decisions"])
                 out = learner.update(mix(None, batch))
                 demos.update_priorities(batch.indices, out["td"])
                 counters["pretrain_updates"] += 1
-                margins.append(out["margin"])
+                supervised.append(out["supervised"])
                 if counters["pretrain_updates"] % 1000 == 0:
                     agree.append(expert_agreement(learner.q_values(batch.obs), batch.action))
                     log(f"  pre-training {counters['pretrain_updates']:,} / {cfg.demos.pretrain_updates:,}: "
-                        f"margin loss {np.mean(margins[-1000:]):.3f}  expert agreement {agree[-1]:.2f}  "
+                        f"supervised loss {np.mean(supervised[-1000:]):.3f}  expert agreement {agree[-1]:.2f}  "
                         f"{counters['pretrain_updates'] / (time.monotonic() - tp):.0f} updates/s")
                 if time.monotonic() - last_ckpt > cfg.checkpoint_every_s:
                     checkpoint()

@@ -149,13 +149,13 @@ def test_supervised_term_teaches_the_experts_action(supervised):
     batch = MixedBatch(obs, expert, np.zeros(16, np.float32), obs, np.ones(16, np.float32),
                        np.ones(16, np.float32), expert.astype(np.int64), 0)
     learner = Learner(None, LearnerConfig(supervised=supervised, margin_weight=10.0, lr=1e-3, seed=1))
-    first = learner.update(batch)["margin"]
+    first = learner.update(batch)["supervised"]
     for _ in range(60):
-        last = learner.update(batch)["margin"]
+        last = learner.update(batch)["supervised"]
     assert last < 0.5 * first
     assert np.mean(np.argmax(learner.q_values(obs), axis=1) == expert) >= 0.9
     # Without labels the same batch has no supervised term.
-    assert learner.update(batch._replace(label=np.full(16, -1)))["margin"] == 0.0
+    assert learner.update(batch._replace(label=np.full(16, -1)))["supervised"] == 0.0
 
 
 def test_labels_teach_even_when_the_taken_action_differs():
