@@ -147,20 +147,33 @@ def test_killing_the_controller_ends_the_episode_as_a_controller_loss(tmp_path):
     # ~2 s of lockstep, before the listener's first messages arrive).
     sim = _start([_exe("herd_sim", "simulator"), "--ros-args", "-p", "scenario:=fences-4-fixed", "-p", "seed:=1",
                   "-p", "max_steps:=100000", "-p", "controller_loss_s:=1.0", "-p", "decision_timeout_s:=0.3"], env)
-    killed = False
+    killed_at, answers_at_kill = None, 0
+    started = time.monotonic()
     try:
-        for got, answers in _episode_summaries(env, timeout=90):
-            if not killed and answers >= 20:  # mid-episode: the controller has answered 20 states
+        for got, answers in _episode_summaries(env, timeout=150):
+            # Kill mid-episode: once the controller has answered 20 states, or, should the listener
+            # not have matched the controller's force topic by then (slow discovery on a loaded
+            # machine), after 20 s anyway; either way the simulator must detect the loss.
+            if killed_at is None and (answers >= 20 or time.monotonic() - started > 20.0):
                 os.killpg(ctl.pid, signal.SIGKILL)
-                killed = True
+                killed_at, answers_at_kill = time.monotonic() - started, answers
         ends = [v for v in got if v.get("status") not in ("running", "finished")]
-        assert [v["status"] for v in ends] == ["controller_lost"]
-        assert int(ends[0]["steps"]) > 0
-        assert sim.wait(timeout=30) == 0  # the simulator finished its run instead of hanging
+        seen = f"killed at {killed_at} s after {answers_at_kill} answers; episode messages {got}"
+        assert [v["status"] for v in ends] == ["controller_lost"], seen + "\n" + _drain(sim)
+        assert int(ends[0]["steps"]) > 0, seen
+        assert sim.wait(timeout=30) == 0, _drain(sim)  # the simulator finished its run instead of hanging
     finally:
         for p in (ctl, sim):
             if p.poll() is None:
                 os.killpg(p.pid, signal.SIGKILL)
+
+
+def _drain(proc):
+    """The process's output so far (it is killed first if still running), for a failure message."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+    out, _ = proc.communicate(timeout=30)
+    return out[-4000:]
 
 
 def test_nan_forces_are_rejected_and_counted(tmp_path):
