@@ -10,6 +10,7 @@ reports the median over the timed repetitions (robust to other processes) and th
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import tempfile
 import time
@@ -36,12 +37,14 @@ def timed(fn, warmup: int, budget_s: float, max_reps: int) -> tuple[float, float
     return float(np.median(times)), float(np.mean(times)), len(times)
 
 
-def batch32(rng: np.random.Generator) -> ReplayBatch:
+def batch32(rng: np.random.Generator, labelled: bool = False) -> ReplayBatch:
+    """A random batch of 32; ``labelled``: every row carries an expert label (the DQfD update)."""
     n = 32
+    label = rng.integers(0, 8, n) if labelled else None
     return ReplayBatch(rng.integers(0, 256, (n, 4, 84, 84), dtype=np.uint8), rng.integers(0, 8, n),
                        rng.normal(size=n).astype(np.float32), rng.integers(0, 256, (n, 4, 84, 84), dtype=np.uint8),
                        (rng.random(n) < 0.01).astype(np.float32), rng.random(n).astype(np.float32),
-                       np.arange(n), 0.4)
+                       np.arange(n), 0.4, label)
 
 
 def bench_updates(compile_too: bool) -> None:
@@ -56,9 +59,13 @@ def bench_updates(compile_too: bool) -> None:
     ]
     if compile_too:
         setups += [("compile fp32, fused", LearnerConfig(compile=True)),
+                   ("compile channels_last fp32, fused", LearnerConfig(compile=True, channels_last=True)),
                    ("compile channels_last + bf16, fused", LearnerConfig(compile=True, channels_last=True, bf16=True))]
+    setups += [(name + ", labelled (DQfD)", dataclasses.replace(cfg, supervised="softmax", margin_weight=10.0))
+               for name, cfg in setups if cfg.channels_last and not cfg.bf16]
     for name, cfg in setups:
         learner = Learner(config=cfg)
+        batch = batch32(rng, labelled=name.endswith("(DQfD)"))
         t0 = time.perf_counter()
         learner.update(batch)  # first call: allocations / compilation
         first = time.perf_counter() - t0

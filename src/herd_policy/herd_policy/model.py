@@ -44,6 +44,33 @@ def save_model(path, network: QNetwork, env_cfg, train: dict, config_hash: str, 
     return path
 
 
+def resolve_model_path(name_or_path) -> Path:
+    """An existing path as it is; otherwise a file name under the installed
+    ``share/herd_policy/models`` (``filter-dqfd.pt``); ModelError when neither exists."""
+    p = Path(name_or_path)
+    if p.is_file():
+        return p
+    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+
+    try:
+        shipped = Path(get_package_share_directory("herd_policy")) / "models" / p.name
+    except PackageNotFoundError:
+        shipped = None
+    if shipped is not None and p.name == str(p) and shipped.is_file():
+        return shipped
+    raise ModelError(f"model file not found: {p} (neither a file nor a shipped model name)")
+
+
+def file_sha256(path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
 def load_model(path) -> tuple[QNetwork, dict]:
     """(network in eval mode, metadata) from a model file; ModelError naming the file otherwise."""
     path = Path(path)

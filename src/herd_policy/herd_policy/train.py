@@ -35,7 +35,7 @@ from herd_policy.controller import DQNController
 from herd_policy.demos import ExpertLabeller, collect_demos, expert_agreement, mix
 from herd_policy.dqn import Learner
 from herd_policy.env import HerdVecEnv
-from herd_policy.model import save_model
+from herd_policy.model import ModelError, load_model, resolve_model_path, save_model
 from herd_policy.network import QNetwork
 from herd_policy.replay import PrioritizedReplay
 from herd_policy.train_config import TrainConfig, load_train_config
@@ -167,6 +167,22 @@ def _collect(cfg: TrainConfig, log) -> PrioritizedReplay:
     return demos
 
 
+def _initialise_from(learner: Learner, cfg: TrainConfig, log) -> None:
+    """Fine-tuning: copy ``cfg.init_model``'s weights into the online and target networks; a
+    model of another network or observation is refused (ModelError naming the file)."""
+    path = resolve_model_path(cfg.init_model)
+    net, meta = load_model(path)
+    if dict(net.config) != dict(learner.online.config):
+        raise ModelError(f"init_model {path}: network {dict(net.config)} differs from the regime's "
+                         f"{dict(learner.online.config)}")
+    if meta["env"]["sheep_mode"] != cfg.env.sheep_mode or meta["env"]["frame_stack"] != cfg.env.frame_stack:
+        raise ModelError(f"init_model {path}: trained on sheep_mode {meta['env']['sheep_mode']!r}, frame stack "
+                         f"{meta['env']['frame_stack']}; the regime uses {cfg.env.sheep_mode!r}, {cfg.env.frame_stack}")
+    learner.online.load_state_dict(net.state_dict())
+    learner.sync_target()
+    log(f"  initialised from {path} ({meta.get('decisions', 0):,} decisions, config {meta.get('config_hash')})")
+
+
 def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
     torch.set_num_threads(cfg.threads)
     run = Path(runs) / cfg.run_name
@@ -190,6 +206,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         env_seed = cfg.seed + 7919 * (counters["episodes"] + 1)  # fresh episodes after a resume
         log(f"resumed {run} at {counters['decisions']} decisions, {counters['updates']} updates")
     else:
+        if cfg.init_model:
+            _initialise_from(learner, cfg, log)
         cfg_file.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
         for name in ("train.csv", "eval.csv", "demos.npz", "best_model.pt"):
             (run / name).unlink(missing_ok=True)

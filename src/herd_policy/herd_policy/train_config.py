@@ -60,6 +60,10 @@ class TrainConfig:
     epsilon: EpsilonSchedule = field(default_factory=EpsilonSchedule)
     demos: DemoConfig = field(default_factory=DemoConfig)
     """Demonstrations (DQfD); the default (no expert) is the paper's plain double DQN."""
+    init_model: str = ""
+    """Fine-tuning: a model file (a path, or a shipped model's name such as ``filter-dqfd.pt``)
+    whose weights initialise the online and target networks of a fresh run ("" = random
+    initialisation). Its sha256, not its path, enters the config hash."""
 
     def __post_init__(self):
         for name in ("total_decisions", "n_envs", "decisions_per_update", "batch_size", "eval_episodes",
@@ -71,6 +75,8 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"{name} must be a non-negative integer, got {v!r}")
+        if not isinstance(self.init_model, str):
+            raise ValueError(f"init_model must be a model file name or path (a string), got {self.init_model!r}")
         if not self.checkpoint_every_s > 0:
             raise ValueError(f"checkpoint_every_s must be positive, got {self.checkpoint_every_s}")
 
@@ -89,6 +95,10 @@ class TrainConfig:
         d = self.to_dict()
         for key in ("total_decisions", "checkpoint_every_s", "threads"):
             d.pop(key)
+        if self.init_model:
+            from herd_policy.model import file_sha256, resolve_model_path
+
+            d["init_model"] = file_sha256(resolve_model_path(self.init_model))
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

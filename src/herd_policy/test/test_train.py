@@ -112,7 +112,47 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     dqfd = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd.yaml"))
     assert dqfd.demos.expert == "complex" and dqfd.env == cfg.env and dqfd.sim == cfg.sim
     assert not cfg.demos.enabled
+    dagger = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dagger.yaml"))
+    assert dagger.init_model == "filter-dqfd.pt" and dagger.demos == dqfd.demos.__class__(**{
+        **dqfd.demos.__dict__, "pretrain_updates": 0})
+    assert not dagger.sim.episode.violations and dagger.learner == dqfd.learner and dagger.env == dqfd.env
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"learning_rate": 1}))
     with pytest.raises(ValueError, match="unknown key"):
         load_train_config(str(bad))
+
+
+def test_a_fine_tuning_run_starts_from_the_init_model_and_pins_it_by_content(tmp_path):
+    import torch
+
+    base = train(config_from_mapping({**TINY, "total_decisions": 64, "eval_every": 0}), tmp_path / "a",
+                 log=lambda *_: None)
+    init = tmp_path / "init.pt"
+    init.write_bytes((base / "model.pt").read_bytes())
+    # No update happens before learning_starts: the run's saved policy is the init model exactly.
+    tune = config_from_mapping({**TINY, "regime": "tune", "total_decisions": 32, "learning_starts": 1000,
+                                "eval_every": 0, "init_model": str(init)})
+    lines = []
+    run = train(tune, tmp_path / "b", log=lines.append)
+    assert any("initialised from" in line and "init.pt" in line for line in lines)
+    got, want = load_model(run / "model.pt")[0].state_dict(), load_model(init)[0].state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want)
+    # The hash follows the file's content, not its name: other weights, another run.
+    h = tune.hash()
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(init.read_bytes())
+    assert config_from_mapping({**TINY, "regime": "tune", "total_decisions": 32, "learning_starts": 1000,
+                                "eval_every": 0, "init_model": str(copy)}).hash() == h
+    train(config_from_mapping({**TINY, "total_decisions": 128, "eval_every": 0}), tmp_path / "a", log=lambda *_: None)
+    init.write_bytes((base / "model.pt").read_bytes())
+    assert tune.hash() != h
+
+
+def test_a_missing_or_mismatched_init_model_is_refused_naming_the_file(tmp_path):
+    with pytest.raises(ModelError, match="nope.pt"):
+        train(config_from_mapping({**TINY, "init_model": str(tmp_path / "nope.pt")}), tmp_path, log=lambda *_: None)
+    base = train(config_from_mapping({**TINY, "total_decisions": 64, "eval_every": 0}), tmp_path / "a",
+                 log=lambda *_: None)
+    pixels = {**TINY, "regime": "px", "env": {"sheep_mode": "pixels"}, "init_model": str(base / "model.pt")}
+    with pytest.raises(ModelError, match="model.pt.*sheep_mode"):
+        train(config_from_mapping(pixels), tmp_path / "b", log=lambda *_: None)
