@@ -295,6 +295,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         start_decisions = counters["decisions"]
         timing = {"env": 0.0, "learn": 0.0}
         recent: list[float] = []
+        losses: list[tuple[float, float]] = []  # (total, supervised) of the updates since the last print
         while counters["decisions"] < cfg.total_decisions and not stop["flag"]:
             eps = cfg.epsilon(counters["decisions"])
             actions = learner.act(obs, eps, act_rng)
@@ -324,6 +325,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                     agent = replay.sample(cfg.batch_size - n_demo, step=counters["decisions"])
                     demo = demos.sample(n_demo, step=counters["decisions"]) if n_demo else None
                     out = learner.update(mix(agent, demo))
+                    losses.append((out["loss"], out["supervised"]))
                     replay.update_priorities(agent.indices, out["td"][:len(agent.action)])
                     if demo is not None:
                         demos.update_priorities(demo.indices, out["td"][len(agent.action):])
@@ -335,7 +337,10 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                 log(f"[{counters['decisions']:>9,} / {cfg.total_decisions:,}] eps {eps:.3f}  episodes "
                     f"{counters['episodes']}  success(last 100) {np.mean(recent[-100:]) if recent else 0:.2f}  "
                     f"{rate:.0f} decisions/s  env {timing['env'] / (now - t_loop):.0%} learn "
-                    f"{timing['learn'] / (now - t_loop):.0%}")
+                    f"{timing['learn'] / (now - t_loop):.0%}"
+                    + (f"  loss {np.mean([v[0] for v in losses]):.3f}" if losses else "")
+                    + (f" (supervised {np.mean([v[1] for v in losses]):.3f})" if losses and cfg.demos.enabled else ""))
+                losses.clear()
                 last_print = now
                 train_csv.flush()
             if cfg.eval_every and counters["decisions"] >= counters["next_eval"]:

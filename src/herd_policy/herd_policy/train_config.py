@@ -95,10 +95,14 @@ class TrainConfig:
         d = self.to_dict()
         for key in ("total_decisions", "checkpoint_every_s", "threads"):
             d.pop(key)
+        # Options added after runs exist enter the hash only when used, so that a regime that
+        # leaves them at their defaults keeps its hash (and its runs stay resumable).
         if self.init_model:
             from herd_policy.model import file_sha256, resolve_model_path
 
             d["init_model"] = file_sha256(resolve_model_path(self.init_model))
+        else:
+            d.pop("init_model")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -156,3 +156,11 @@ def test_a_missing_or_mismatched_init_model_is_refused_naming_the_file(tmp_path)
     pixels = {**TINY, "regime": "px", "env": {"sheep_mode": "pixels"}, "init_model": str(base / "model.pt")}
     with pytest.raises(ModelError, match="model.pt.*sheep_mode"):
         train(config_from_mapping(pixels), tmp_path / "b", log=lambda *_: None)
+
+
+def test_the_shipped_models_regime_still_hashes_as_its_model_file_says():
+    """New training options left at their defaults must not change old regimes' hashes: the
+    shipped model's run stays resumable and its card's hash stays true."""
+    here = Path(__file__).resolve().parents[1]
+    _, meta = load_model(here / "models" / "filter-dqfd.pt")
+    assert load_train_config(str(here / "config" / "train_filter-dqfd.yaml")).hash() == meta["config_hash"]
