@@ -6,6 +6,10 @@
 # 26 % of its demonstration episodes that way), so the states the learner must recover from in
 # evaluation (a spread flock, a shepherd far from it) never reached its replay or its expert
 # labels.
+# Measured (docs/results/dqn_filter_dqfd.md): worse, 0.44 / 0.25 -> 0.00 / 0.00 on the held-out
+# seeds in 75,000 decisions. That run (hash dd6b5434f69a404b) started from the 350,000-decision
+# filter-dqfd.pt (sha256 dfa1d985..., git commit 4b99549); init_model is pinned by content, so
+# with today's filter-dqfd.pt (800,000 decisions) this regime hashes differently.
 # Units: decisions (one action of one environment, 5 steps).
 regime: filter-dagger
 seed: 0
