@@ -146,7 +146,8 @@ def plot_curves(run: Path) -> None:
     axes[1].set_xlabel("decisions")
     axes[1].set_ylabel("success rate")
     axes[1].set_ylim(-0.02, 1.02)
-    axes[1].legend(fontsize=8)
+    if axes[1].get_legend_handles_labels()[0]:  # nothing to label before a run's first point
+        axes[1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(run / "learning_curve.png", dpi=90)
     plt.close(fig)
