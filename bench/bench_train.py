@@ -19,6 +19,7 @@ import argparse
 import dataclasses
 import time
 from collections import defaultdict
+from contextlib import contextmanager
 
 import numpy as np
 import torch
@@ -48,17 +49,13 @@ class Clock:
 
         setattr(obj, name, timed)
 
+    @contextmanager
     def part(self, name: str):
-        clock = self
-
-        class _Part:
-            def __enter__(self):
-                self.t0 = time.perf_counter()
-
-            def __exit__(self, *exc):
-                clock.total[name] += time.perf_counter() - self.t0
-
-        return _Part()
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.total[name] += time.perf_counter() - t0
 
 
 def main() -> None:

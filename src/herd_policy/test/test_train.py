@@ -1,6 +1,7 @@
 """The training pipeline end to end on a tiny budget: collect -> update -> checkpoint -> resume
 -> evaluate, and the refusals that protect a run."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -113,8 +114,8 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert dqfd.demos.expert == "complex" and dqfd.env == cfg.env and dqfd.sim == cfg.sim
     assert not cfg.demos.enabled
     dagger = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dagger.yaml"))
-    assert dagger.init_model == "filter-dqfd.pt" and dagger.demos == dqfd.demos.__class__(**{
-        **dqfd.demos.__dict__, "pretrain_updates": 0})
+    assert dagger.init_model == "filter-dqfd.pt"
+    assert dagger.demos == dataclasses.replace(dqfd.demos, pretrain_updates=0)
     assert not dagger.sim.episode.violations and dagger.learner == dqfd.learner and dagger.env == dqfd.env
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"learning_rate": 1}))
