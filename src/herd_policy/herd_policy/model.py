@@ -44,19 +44,26 @@ def save_model(path, network: QNetwork, env_cfg, train: dict, config_hash: str, 
     return path
 
 
+def shipped_model_path(name: str) -> Path:
+    """Where the installed package keeps shipped model ``name`` (``share/herd_policy/models``)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory("herd_policy")) / "models" / name
+
+
 def resolve_model_path(name_or_path) -> Path:
-    """An existing path as it is; otherwise a file name under the installed
-    ``share/herd_policy/models`` (``filter-dqfd.pt``); ModelError when neither exists."""
+    """An existing path as it is; otherwise a bare file name among the shipped models
+    (``filter-dqfd.pt``); ModelError when neither exists."""
     p = Path(name_or_path)
     if p.is_file():
         return p
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    from ament_index_python.packages import PackageNotFoundError
 
     try:
-        shipped = Path(get_package_share_directory("herd_policy")) / "models" / p.name
+        shipped = shipped_model_path(p.name) if p.name == str(p) else None
     except PackageNotFoundError:
         shipped = None
-    if shipped is not None and p.name == str(p) and shipped.is_file():
+    if shipped is not None and shipped.is_file():
         return shipped
     raise ModelError(f"model file not found: {p} (neither a file nor a shipped model name)")
 

@@ -24,16 +24,14 @@ from sensor_msgs.msg import Image
 from herd_baselines.controller_node import ControllerNode, run
 from herd_baselines.registry import register
 from herd_policy.controller import DQNController
-from herd_policy.model import ModelError
+from herd_policy.model import ModelError, shipped_model_path
 
 SHIPPED_MODEL = "filter-dqfd.pt"
 register("dqn", "herd_policy.controller:DQNController")
 
 
 def shipped_model() -> Path:
-    from ament_index_python.packages import get_package_share_directory
-
-    return Path(get_package_share_directory("herd_policy")) / "models" / SHIPPED_MODEL
+    return shipped_model_path(SHIPPED_MODEL)
 
 
 class PolicyNode(ControllerNode):
