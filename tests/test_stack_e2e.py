@@ -151,10 +151,12 @@ def test_killing_the_controller_ends_the_episode_as_a_controller_loss(tmp_path):
     started = time.monotonic()
     try:
         for got, answers in _episode_summaries(env, timeout=150):
-            # Kill mid-episode: once the controller has answered 20 states, or, should the listener
-            # not have matched the controller's force topic by then (slow discovery on a loaded
-            # machine), after 20 s anyway; either way the simulator must detect the loss.
-            if killed_at is None and (answers >= 20 or time.monotonic() - started > 20.0):
+            # Kill mid-episode, once the listener has matched both writers: it has seen the
+            # simulator's "running" status (else the simulator may end the episode and exit before
+            # discovery delivers its episode messages: CI saw exactly that) and 20 of the
+            # controller's answers. Should discovery be that slow on a loaded machine, kill after
+            # 30 s anyway; either way the simulator must detect the loss.
+            if killed_at is None and ((got and answers >= 20) or time.monotonic() - started > 30.0):
                 os.killpg(ctl.pid, signal.SIGKILL)
                 killed_at, answers_at_kill = time.monotonic() - started, answers
         ends = [v for v in got if v.get("status") not in ("running", "finished")]
