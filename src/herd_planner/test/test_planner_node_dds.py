@@ -96,9 +96,14 @@ def test_planner_process_answers_getplan_over_dds(tmp_path):
         map_pub = node.create_publisher(OccupancyGrid, "map", LATCHED)
 
         def call(start, goal) -> PathMsg:
-            future = client.call_async(_request(start, goal))
-            assert _spin_until(executor, future.done, 30.0), "GetPlan timed out"
-            return future.result().plan
+            # service_is_ready means the planner reads our requests, not that it has discovered
+            # our response reader yet: a first answer can be lost (CI saw it). Re-ask, 3 x 10 s.
+            for _ in range(3):
+                future = client.call_async(_request(start, goal))
+                if _spin_until(executor, future.done, 10.0):
+                    return future.result().plan
+                client.remove_pending_request(future)
+            raise AssertionError("GetPlan timed out 3 times")
 
         assert _spin_until(executor, client.service_is_ready, 30.0), "planner service never appeared"
         scene = make_scene("filter-0", 0)

@@ -178,6 +178,9 @@ class LearnerConfig:
     demonstrations in the batch the term is 0)."""
     seed: int = 0
     """Seed of the network initialisation (a forked torch RNG: the global one is untouched)."""
+    td_weight: float = 1.0
+    """Weight of the double-DQN TD loss (DQfD's lambda on the Q-learning term). Below 1 the
+    supervised term leads, as in imitation with Q-learning as a regulariser."""
 
     def __post_init__(self) -> None:
         if not self.lr > 0:
@@ -196,6 +199,8 @@ class LearnerConfig:
             raise ValueError(f"supervised must be one of {SUPERVISED_LOSSES}, got {self.supervised!r}")
         if not self.temperature > 0:
             raise ValueError(f"temperature must be > 0, got {self.temperature}")
+        if not (np.isfinite(self.td_weight) and self.td_weight >= 0):
+            raise ValueError(f"td_weight must be finite and >= 0, got {self.td_weight}")
 
 
 def _adam(params, cfg: LearnerConfig) -> tuple[torch.optim.Adam, bool]:
@@ -254,6 +259,8 @@ class Learner:
                 supervised = margin_loss(q_all, expert, labelled, cfg.margin)
             else:
                 supervised = softmax_loss(q_all, expert, labelled, cfg.temperature)
+            if cfg.td_weight != 1.0:
+                loss = cfg.td_weight * loss
             if cfg.margin_weight > 0:
                 loss = loss + cfg.margin_weight * supervised
         self.optimizer.zero_grad(set_to_none=True)

@@ -103,6 +103,8 @@ class TrainConfig:
             d["init_model"] = file_sha256(resolve_model_path(self.init_model))
         else:
             d.pop("init_model")
+        if self.learner.td_weight == 1.0:
+            d["learner"].pop("td_weight")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -177,3 +177,23 @@ def test_learner_config_rejects_unknown_supervised_loss():
         LearnerConfig(supervised="hinge")
     with pytest.raises(ValueError, match="temperature"):
         LearnerConfig(temperature=0.0)
+
+
+def test_td_weight_scales_the_q_learning_term_only():
+    """loss = td_weight * TD + margin_weight * supervised: at td_weight 0 only the labels teach."""
+    from herd_policy.demos import MixedBatch
+
+    rng = np.random.default_rng(4)
+    obs = rng.integers(0, 255, size=(8, 4, 84, 84), dtype=np.uint8)
+    batch = MixedBatch(obs, np.zeros(8, np.int64), np.full(8, 50.0, np.float32), obs, np.zeros(8, np.float32),
+                       np.ones(8, np.float32), np.full(8, 5, np.int64), 8)
+    losses = {}
+    for w in (1.0, 0.25, 0.0):
+        out = Learner(None, LearnerConfig(supervised="softmax", margin_weight=2.0, td_weight=w, seed=5)).update(batch)
+        losses[w] = out["loss"] - 2.0 * out["supervised"]  # the TD part, scaled
+        assert np.all(np.abs(out["td"]) > 10)  # TD errors (and priorities) are reported unweighted
+    assert losses[0.0] == pytest.approx(0.0, abs=1e-5)
+    assert losses[0.25] == pytest.approx(0.25 * losses[1.0], rel=1e-4)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="td_weight"):
+            LearnerConfig(td_weight=bad)

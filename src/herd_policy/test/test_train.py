@@ -165,3 +165,7 @@ def test_the_shipped_models_regime_still_hashes_as_its_model_file_says():
     here = Path(__file__).resolve().parents[1]
     _, meta = load_model(here / "models" / "filter-dqfd.pt")
     assert load_train_config(str(here / "config" / "train_filter-dqfd.yaml")).hash() == meta["config_hash"]
+    # ... while using one changes it.
+    cfg = load_train_config(str(here / "config" / "train_filter-dqfd.yaml"))
+    tuned = dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, td_weight=0.1))
+    assert tuned.hash() != meta["config_hash"]
