@@ -8,6 +8,7 @@ PACKAGE = "herd_policy"
 CONSOLE_SCRIPTS = [
     "train = herd_policy.train:main",
     "policy = herd_policy.policy_node:main",
+    "diagnose = herd_policy.diagnose:main",
 ]
 
 setup(

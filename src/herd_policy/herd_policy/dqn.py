@@ -180,7 +180,9 @@ class LearnerConfig:
     """Seed of the network initialisation (a forked torch RNG: the global one is untouched)."""
     td_weight: float = 1.0
     """Weight of the double-DQN TD loss (DQfD's lambda on the Q-learning term). Below 1 the
-    supervised term leads, as in imitation with Q-learning as a regulariser."""
+    supervised term leads, as in imitation with Q-learning as a regulariser; at 0 the learner
+    only imitates (behaviour cloning / DAgger: the Q-values become the policy's logits) and
+    skips the next-state passes."""
 
     def __post_init__(self) -> None:
         if not self.lr > 0:
@@ -251,8 +253,13 @@ class Learner:
     def _train_step(self, obs, action, reward, next_obs, terminated, weights, label):
         cfg = self.config
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
-            loss, td, q_all = _double_dqn_terms(self.online, self.target, obs, action, reward, next_obs, terminated,
-                                                weights, cfg.gamma, cfg.huber_delta)
+            if cfg.td_weight > 0:
+                loss, td, q_all = _double_dqn_terms(self.online, self.target, obs, action, reward, next_obs,
+                                                    terminated, weights, cfg.gamma, cfg.huber_delta)
+            else:  # imitation only: no next-state passes (~40 % of an update), td errors reported as 0
+                q_all = self.online(obs).float()
+                loss = q_all.new_zeros(())
+                td = q_all.new_zeros(q_all.shape[0])
             labelled = (label >= 0).float()
             expert = label.clamp(min=0)
             if cfg.supervised == "margin":

@@ -191,7 +191,10 @@ def test_td_weight_scales_the_q_learning_term_only():
     for w in (1.0, 0.25, 0.0):
         out = Learner(None, LearnerConfig(supervised="softmax", margin_weight=2.0, td_weight=w, seed=5)).update(batch)
         losses[w] = out["loss"] - 2.0 * out["supervised"]  # the TD part, scaled
-        assert np.all(np.abs(out["td"]) > 10)  # TD errors (and priorities) are reported unweighted
+        if w > 0:
+            assert np.all(np.abs(out["td"]) > 10)  # TD errors (and priorities) are reported unweighted
+        else:
+            assert np.all(out["td"] == 0.0)  # imitation only: no TD computed
     assert losses[0.0] == pytest.approx(0.0, abs=1e-5)
     assert losses[0.25] == pytest.approx(0.25 * losses[1.0], rel=1e-4)
     for bad in (-0.1, float("nan"), float("inf")):
