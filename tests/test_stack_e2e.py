@@ -200,15 +200,18 @@ def test_nan_forces_are_rejected_and_counted(tmp_path):
     node.create_subscription(PointCloud2, "sheep/state", answer, 10)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    sim = _start([_exe("herd_sim", "simulator"), "--ros-args", "-p", "scenario:=open", "-p", "max_steps:=100",
-                  "-p", "min_subscribers:=1"], env)
     from herd_sim.messages import status_values
     from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+    # The episode reader exists before the simulator starts: the simulator's discovery of this
+    # participant then brings both readers at once, so it cannot run its 20 decisions (it waits
+    # for the state reader) and exit before it knows where its episode status goes.
     got = []
     qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
     node.create_subscription(DiagnosticStatus, "episode", lambda m: got.append(status_values(m)), qos)
+    sim = _start([_exe("herd_sim", "simulator"), "--ros-args", "-p", "scenario:=open", "-p", "max_steps:=100",
+                  "-p", "min_subscribers:=1"], env)
     try:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline and not any(v.get("status") == "finished" for v in got):

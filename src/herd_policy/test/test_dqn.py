@@ -158,15 +158,18 @@ def test_supervised_term_teaches_the_experts_action(supervised):
     assert learner.update(batch._replace(label=np.full(16, -1)))["supervised"] == 0.0
 
 
-def test_labels_teach_even_when_the_taken_action_differs():
-    """DAgger rows: the learner took action 0, the expert says 5; the label is what is taught."""
+@pytest.mark.parametrize("td_weight", [1.0, 0.0])
+def test_labels_teach_even_when_the_taken_action_differs(td_weight):
+    """DAgger rows: the learner took action 0, the expert says 5; the label is what is taught
+    (with the TD term, and without it: imitation only)."""
     from herd_policy.demos import MixedBatch
 
     rng = np.random.default_rng(2)
     obs = rng.integers(0, 255, size=(8, 4, 84, 84), dtype=np.uint8)
     batch = MixedBatch(obs, np.zeros(8, np.int64), np.zeros(8, np.float32), obs, np.ones(8, np.float32),
                        np.ones(8, np.float32), np.full(8, 5, np.int64), 8)
-    learner = Learner(None, LearnerConfig(supervised="softmax", margin_weight=10.0, lr=1e-3, seed=3))
+    learner = Learner(None, LearnerConfig(supervised="softmax", margin_weight=10.0, lr=1e-3, seed=3,
+                                          td_weight=td_weight))
     for _ in range(40):
         learner.update(batch)
     assert np.all(np.argmax(learner.q_values(obs), axis=1) == 5)
