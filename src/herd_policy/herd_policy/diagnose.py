@@ -9,8 +9,8 @@ violations, ``--max-steps``) and, at every decision, asks the snapped expert rul
 the same state, without acting on it. Prints:
 
 - per episode: status, steps, the share of decisions with the flock radius (largest sheep
-  distance to the flock centre) over the termination limit of training (30 px), and with the
-  shepherd over 60 px from the centre, and the final radius: a split flock and a lost flock are
+  distance to the flock centre) over training's termination limit (30 px), and with the
+  shepherd over its limit (60 px) from the centre, and the final radius: a split flock and a lost flock are
   the two ways an episode times out;
 - the model's agreement with the expert (same action; same or a neighbouring direction) by
   flock radius, over all decisions.
@@ -91,9 +91,10 @@ def agreement_table(decisions, n_actions: int = 8, bins=RADIUS_BINS) -> list[dic
     return rows
 
 
-def episode_modes(results, decisions, radius_limit: float = 30.0, distance_limit: float = 60.0) -> list[dict]:
+def episode_modes(results, decisions, radius_limit: float, distance_limit: float) -> list[dict]:
     """Per episode: status, steps, share of decisions with the flock split (radius over
-    ``radius_limit``) or lost (shepherd over ``distance_limit`` from its centre), final radius."""
+    ``radius_limit``, px) or lost (shepherd over ``distance_limit`` px from its centre), final
+    radius. The limits are training's termination limits (``EpisodeParams``: 30 / 60 px)."""
     out = []
     for i, r in enumerate(results):
         mine = [d for d in decisions if d.episode == i]
@@ -133,7 +134,7 @@ def main(argv=None) -> int:
     report = {"model": model, "scenarios": {}}
     for scenario in args.scenario.split(","):
         results, decisions = trace(model, scenario, range(args.seed, args.seed + args.episodes), cfg, args.expert)
-        modes = episode_modes(results, decisions)
+        modes = episode_modes(results, decisions, cfg.episode.flock_radius_limit, cfg.episode.shepherd_distance_limit)
         table = agreement_table(decisions)
         report["scenarios"][scenario] = {"episodes": modes, "agreement": table,
                                          "success": float(np.mean([r.success for r in results]))}

@@ -256,6 +256,7 @@ class Learner:
             if cfg.td_weight > 0:
                 loss, td, q_all = _double_dqn_terms(self.online, self.target, obs, action, reward, next_obs,
                                                     terminated, weights, cfg.gamma, cfg.huber_delta)
+                loss = cfg.td_weight * loss  # exact at 1.0
             else:  # imitation only: no next-state passes (~40 % of an update), td errors reported as 0
                 q_all = self.online(obs).float()
                 loss = q_all.new_zeros(())
@@ -266,8 +267,6 @@ class Learner:
                 supervised = margin_loss(q_all, expert, labelled, cfg.margin)
             else:
                 supervised = softmax_loss(q_all, expert, labelled, cfg.temperature)
-            if cfg.td_weight != 1.0:
-                loss = cfg.td_weight * loss
             if cfg.margin_weight > 0:
                 loss = loss + cfg.margin_weight * supervised
         self.optimizer.zero_grad(set_to_none=True)

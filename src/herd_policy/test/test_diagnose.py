@@ -42,7 +42,7 @@ def test_a_model_run_yields_one_row_per_decision(tiny_model):
     per_episode = [sum(d.episode == i for d in decisions) for i in range(2)]
     assert per_episode == [-(-r.steps // cfg.episode.frame_skip) for r in results]
     assert all(0 <= d.model_action < 8 and 0 <= d.expert_action < 8 for d in decisions)
-    modes = episode_modes(results, decisions)
+    modes = episode_modes(results, decisions, cfg.episode.flock_radius_limit, cfg.episode.shepherd_distance_limit)
     assert [m["status"] for m in modes] == [r.status for r in results]
     assert all(0.0 <= m["split_share"] <= 1.0 and 0.0 <= m["lost_share"] <= 1.0 for m in modes)
 
