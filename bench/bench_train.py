@@ -3,6 +3,7 @@
     python bench/bench_train.py                          # regime filter, 16 envs, ~1 min
     python bench/bench_train.py --regime filter-dqfd     # + expert labels and mixed demo batches
     python bench/bench_train.py --bf16                   # bf16 autocast in the update (not validated)
+    python bench/bench_train.py --compile --bf16         # + torch.compile of the update (~30 s first call)
 
 The loop is train.py's (act -> [expert labels] -> env step -> replay add -> one update per
 ``decisions_per_update`` decisions: sample [+ demos], update, priorities), with the paper's
@@ -65,10 +66,12 @@ def main() -> None:
     parser.add_argument("--n-envs", type=int, default=None, help="override the regime's n_envs")
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--bf16", action="store_true", help="bf16 autocast in the update")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the update (untimed first calls)")
     args = parser.parse_args()
     cfg = load_train_config(args.regime, n_envs=args.n_envs)
-    if args.bf16:
-        cfg = dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, bf16=True))
+    if args.bf16 or args.compile:
+        cfg = dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, bf16=cfg.learner.bf16 or args.bf16,
+                                                                   compile=cfg.learner.compile or args.compile))
     torch.set_num_threads(args.threads)
     torch.manual_seed(cfg.seed)
     learner = Learner(None, cfg.learner)
@@ -84,6 +87,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     print(f"regime {cfg.regime}: {cfg.n_envs} envs, {cfg.sim.n_sheep} sheep, 1 update / {cfg.decisions_per_update} "
           f"decisions, batch {cfg.batch_size}, channels_last={cfg.learner.channels_last}, bf16={cfg.learner.bf16}, "
+          f"compile={cfg.learner.compile}, "
           f"{torch.get_num_threads()} threads, demos {'on' if demos is not None else 'off'}")
 
     clock = Clock()

@@ -117,6 +117,10 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert dagger.init_model == "filter-dqfd.pt"
     assert dagger.demos == dataclasses.replace(dqfd.demos, pretrain_updates=0)
     assert not dagger.sim.episode.violations and dagger.learner == dqfd.learner and dagger.env == dqfd.env
+    # The bf16 learning-curve check is filter-dqfd with one switch flipped, nothing else.
+    bf16 = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16.yaml"))
+    assert bf16.learner.bf16 and not dqfd.learner.bf16
+    assert dataclasses.replace(bf16, regime=dqfd.regime, learner=dataclasses.replace(bf16.learner, bf16=False)) == dqfd
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"learning_rate": 1}))
     with pytest.raises(ValueError, match="unknown key"):
