@@ -1,4 +1,4 @@
-"""scripts/compare_curves.py: two runs' held-out evaluations side by side, bad input refused."""
+"""scripts/compare_curves.py: runs' held-out evaluations and training episodes side by side, bad input refused."""
 
 import subprocess
 import sys
@@ -30,8 +30,20 @@ def test_table_lists_common_decisions_with_each_run_and_the_mean(tmp_path):
     assert (tmp_path / "cmp.png").stat().st_size > 0
 
 
+def test_training_episodes_are_binned_by_the_decision_count_at_their_end(tmp_path):
+    train = tmp_path / "train.csv"
+    rows = [(100, "violation", -50), (900, "success", 100), (1500, "success", 80), (1999, "timeout", 0)]
+    train.write_text("decisions,episode,status,return\n" + "".join(f"{d},{i},{s},{r}\n" for i, (d, s, r) in enumerate(rows)))
+    out = run(f"run={train}", "--bin", 1000, "--out", tmp_path / "t.png")
+    assert out.returncode == 0, out.stderr
+    table = {line.split()[0]: line.split()[1:] for line in out.stdout.splitlines() if line.strip()[:1].isdigit()}
+    assert table == {"1000": ["2", "0.50", "25.0"], "2000": ["2", "0.50", "40.0"]}
+
+
 def test_missing_or_empty_csv_and_bad_argument_are_refused(tmp_path):
-    assert "no evaluation CSV" in run(f"x={tmp_path / 'none.csv'}").stderr
+    assert "no CSV at" in run(f"x={tmp_path / 'none.csv'}").stderr
     (tmp_path / "empty.csv").write_text("")
-    assert "has no evaluations" in run(f"x={tmp_path / 'empty.csv'}").stderr
+    assert "has no rows" in run(f"x={tmp_path / 'empty.csv'}").stderr
+    (tmp_path / "other.csv").write_text("decisions,loss\n1,2\n")
+    assert "neither an eval.csv" in run(f"x={tmp_path / 'other.csv'}").stderr
     assert "expected LABEL=PATH" in run("just-a-path.csv").stderr
