@@ -125,11 +125,13 @@ def main() -> None:
                 w = min(args.window, len(mean))
                 ax.plot(decisions[w - 1:], np.convolve(mean, np.ones(w) / w, mode="valid"), "-",
                         color=line.get_color(), label=f"{label} (running mean of {w})")
-            ax.set_ylabel("greedy held-out success, mean of " + " and ".join(scenes))
+            ax.set_ylabel("greedy held-out success (mean of scenes)")
+            ax.set_title(" and ".join(scenes), fontsize=9)
         else:
             for label, (ends, _, rate, _) in trains.items():
                 ax.plot(ends, rate, "o-", label=label)
-            ax.set_ylabel(f"training-episode success per {args.bin:,} decisions")
+            ax.set_ylabel("training-episode success")
+            ax.set_title(f"episodes ending in each {args.bin:,} decisions", fontsize=9)
         ax.set_xlabel("decisions")
         ax.set_ylim(-0.02, 1.02)
         ax.legend(fontsize=8)
