@@ -6,21 +6,6 @@ import pytest
 from herd_policy.diagnose import Decision, agreement_table, episode_modes, main, trace
 
 
-@pytest.fixture(scope="module")
-def tiny_model(tmp_path_factory):
-    """An untrained, seeded Q-network's model file: exercises the path, not the skill."""
-    import torch
-
-    from herd_policy.env import EnvConfig
-    from herd_policy.model import save_model
-    from herd_policy.network import QNetwork
-
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("model") / "tiny.pt"
-    save_model(path, QNetwork(), EnvConfig(), train={"note": "untrained, for tests"}, config_hash="test", decisions=0)
-    return path
-
-
 def test_agreement_table_by_hand():
     # radius 5: model 0 vs expert 0 (same), 1 vs 0 (one apart), 4 vs 0 (opposite);
     # radius 35: 7 vs 0 (one apart, across the wrap-around).

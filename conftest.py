@@ -1,4 +1,4 @@
-"""Workspace-level fixtures."""
+"""Fixtures shared by every package's tests and the workspace tests (pytest.ini's testpaths)."""
 
 import pytest
 
