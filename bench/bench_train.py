@@ -69,9 +69,8 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true", help="torch.compile the update (untimed first calls)")
     args = parser.parse_args()
     cfg = load_train_config(args.regime, n_envs=args.n_envs)
-    if args.bf16 or args.compile:
-        cfg = dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, bf16=cfg.learner.bf16 or args.bf16,
-                                                                   compile=cfg.learner.compile or args.compile))
+    cfg = dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, bf16=cfg.learner.bf16 or args.bf16,
+                                                               compile=cfg.learner.compile or args.compile))
     torch.set_num_threads(args.threads)
     torch.manual_seed(cfg.seed)
     learner = Learner(None, cfg.learner)
