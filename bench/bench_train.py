@@ -118,8 +118,8 @@ def main() -> None:
             return
         for _ in range(cfg.n_envs // cfg.decisions_per_update):
             with clock.part("replay sample + priorities"):
-                agent = replay.sample(cfg.batch_size - n_demo, step=1000)
-                demo = demos.sample(n_demo, step=1000) if n_demo else None
+                agent = replay.sample(cfg.batch_size - n_demo, step=1000, gamma=cfg.learner.gamma)
+                demo = demos.sample(n_demo, step=1000, gamma=cfg.learner.gamma) if n_demo else None
                 batch = mix(agent, demo) if demos is not None else agent
             with clock.part("update"):
                 out = learner.update(batch)

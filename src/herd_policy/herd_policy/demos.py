@@ -133,6 +133,7 @@ class MixedBatch(NamedTuple):
     weights: np.ndarray
     label: np.ndarray  # (B,) int64, -1 = no expert label
     n_agent: int  # the first n_agent rows come from the agent's replay
+    discount: np.ndarray | None = None  # (B,) float32 per-row bootstrap discount (n-step), None = gamma
 
 
 def _labels(batch: ReplayBatch, is_demo: bool) -> np.ndarray:
@@ -151,8 +152,11 @@ def mix(agent: ReplayBatch | None, demo: ReplayBatch | None) -> MixedBatch:
     cat = lambda name: np.concatenate([getattr(b, name) for b in parts])  # noqa: E731
     n_agent = 0 if agent is None else len(agent.action)
     labels = np.concatenate([_labels(b, b is demo) for b in parts])
+    with_discount = [b.discount is not None for b in parts]
+    if any(with_discount) and not all(with_discount):
+        raise ValueError("mix: one batch has n-step discounts and the other does not (replays with different n_step)")
     return MixedBatch(cat("obs"), cat("action"), cat("reward"), cat("next_obs"), cat("terminated"),
-                      cat("weights"), labels, n_agent)
+                      cat("weights"), labels, n_agent, cat("discount") if all(with_discount) else None)
 
 
 def expert_agreement(q_values: np.ndarray, expert_actions: np.ndarray) -> float:

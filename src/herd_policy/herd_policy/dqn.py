@@ -31,10 +31,11 @@ from herd_policy.network import QNetwork
 
 
 def double_dqn_target(online: nn.Module, target: nn.Module, reward: torch.Tensor, next_obs: torch.Tensor,
-                      terminated: torch.Tensor, gamma: float) -> torch.Tensor:
+                      terminated: torch.Tensor, gamma: float | torch.Tensor) -> torch.Tensor:
     """Double-DQN targets ``(B,)`` float32 (no gradient).
 
-    ``reward (B,)``, ``next_obs`` as the networks take it, ``terminated (B,)`` (1 = no bootstrap)."""
+    ``reward (B,)``, ``next_obs`` as the networks take it, ``terminated (B,)`` (1 = no bootstrap);
+    ``gamma`` a float or a per-row ``(B,)`` discount (``gamma^k`` of k-step returns)."""
     with torch.no_grad():
         best = online(next_obs).argmax(dim=1, keepdim=True)
         q_next = target(next_obs).gather(1, best).squeeze(1).float()
@@ -250,12 +251,13 @@ class Learner:
         return torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x, device=self.device).to(dtype)
 
     # -- learning --------------------------------------------------------------------------
-    def _train_step(self, obs, action, reward, next_obs, terminated, weights, label):
+    def _train_step(self, obs, action, reward, next_obs, terminated, weights, label, discount=None):
         cfg = self.config
+        gamma = cfg.gamma if discount is None else discount
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
             if cfg.td_weight > 0:
                 loss, td, q_all = _double_dqn_terms(self.online, self.target, obs, action, reward, next_obs,
-                                                    terminated, weights, cfg.gamma, cfg.huber_delta)
+                                                    terminated, weights, gamma, cfg.huber_delta)
                 loss = cfg.td_weight * loss  # exact at 1.0
             else:  # imitation only: no next-state passes (~40 % of an update), td errors reported as 0
                 q_all = self.online(obs).float()
@@ -282,17 +284,20 @@ class Learner:
         """One gradient step on ``batch`` (a ``ReplayBatch`` or anything with ``obs``,
         ``action``, ``reward``, ``next_obs``, ``terminated`` and ``weights``; numpy or torch;
         an optional ``label (B,)`` gives an expert's action per row, -1 = none: labelled rows
-        get the supervised loss toward it).
+        get the supervised loss toward it; an optional ``discount (B,)`` replaces ``gamma`` per
+        row, for n-step returns).
 
         Returns ``{"loss": float, "td": (B,) float32 numpy, "grad_norm": float, "synced": bool,
         "supervised": float}`` (the supervised loss on the labelled rows, 0 without).
         """
         label = getattr(batch, "label", None)
         label = np.full(len(batch.action), -1, dtype=np.int64) if label is None else label
+        discount = getattr(batch, "discount", None)
         loss, td, grad_norm, supervised = self._step(
             self._obs(batch.obs), self._vec(batch.action, torch.int64), self._vec(batch.reward, torch.float32),
             self._obs(batch.next_obs), self._vec(batch.terminated, torch.float32),
-            self._vec(batch.weights, torch.float32), self._vec(label, torch.int64))
+            self._vec(batch.weights, torch.float32), self._vec(label, torch.int64),
+            None if discount is None else self._vec(discount, torch.float32))
         self.updates += 1
         synced = self.updates % self.config.target_sync == 0
         if synced:

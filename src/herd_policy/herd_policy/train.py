@@ -265,7 +265,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         if cfg.demos.enabled and counters["pretrain_updates"] < cfg.demos.pretrain_updates:
             tp, supervised, agree = time.monotonic(), [], []
             while counters["pretrain_updates"] < cfg.demos.pretrain_updates and not stop["flag"]:
-                batch = demos.sample(cfg.batch_size, step=counters["decisions"])
+                batch = demos.sample(cfg.batch_size, step=counters["decisions"], gamma=cfg.learner.gamma)
                 out = learner.update(mix(None, batch))
                 demos.update_priorities(batch.indices, out["td"])
                 counters["pretrain_updates"] += 1
@@ -323,8 +323,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                 tl = time.perf_counter()
                 due = (counters["decisions"] - cfg.learning_starts) // cfg.decisions_per_update + 1 - counters["updates"]
                 for _ in range(max(0, due)):
-                    agent = replay.sample(cfg.batch_size - n_demo, step=counters["decisions"])
-                    demo = demos.sample(n_demo, step=counters["decisions"]) if n_demo else None
+                    agent = replay.sample(cfg.batch_size - n_demo, step=counters["decisions"], gamma=cfg.learner.gamma)
+                    demo = demos.sample(n_demo, step=counters["decisions"], gamma=cfg.learner.gamma) if n_demo else None
                     out = learner.update(mix(agent, demo))
                     losses.append((out["loss"], out["supervised"]))
                     replay.update_priorities(agent.indices, out["td"][:len(agent.action)])

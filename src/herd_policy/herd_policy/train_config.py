@@ -105,6 +105,8 @@ class TrainConfig:
             d.pop("init_model")
         if self.learner.td_weight == 1.0:
             d["learner"].pop("td_weight")
+        if self.replay.n_step == 1:
+            d["replay"].pop("n_step")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

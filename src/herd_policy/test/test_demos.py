@@ -63,6 +63,19 @@ def test_mix_concatenates_agent_first_and_flags_demonstrations():
         mix(None, None)
 
 
+def test_mix_carries_n_step_discounts_and_refuses_to_mix_one_and_n_step_rows():
+    obs = np.random.default_rng(0).integers(0, 255, size=(8, 4, 84, 84), dtype=np.uint8)
+    nstep = PrioritizedReplay(ReplayConfig(capacity=64, n_step=3), rng=1)
+    nstep.add(obs, np.arange(8), np.ones(8), obs, np.zeros(8, bool))
+    a, d = nstep.sample(5, gamma=0.9), nstep.sample(3, gamma=0.9)
+    assert mix(a, d).discount.tolist() == pytest.approx(a.discount.tolist() + d.discount.tolist())
+    one = PrioritizedReplay(ReplayConfig(capacity=64), rng=1)
+    one.add(obs, np.arange(8), np.ones(8), obs, np.zeros(8, bool))
+    assert mix(one.sample(4), None).discount is None
+    with pytest.raises(ValueError, match="n_step"):
+        mix(a, one.sample(3))
+
+
 def test_expert_agreement():
     q = np.array([[0.0, 1.0], [2.0, 1.0], [0.0, 3.0]])
     assert expert_agreement(q, [1, 0, 0]) == pytest.approx(2 / 3)

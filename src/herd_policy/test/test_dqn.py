@@ -37,6 +37,27 @@ def test_double_dqn_target_by_hand():
     assert y.tolist() == pytest.approx([1.0 + 0.99 * 1.5, -1.0, 0.5 + 0.99 * 2.0])
 
 
+def test_per_row_discounts_of_n_step_returns_replace_gamma():
+    online, target = linear(ONLINE), linear(TARGET)
+    discount = torch.tensor([0.5, 0.25, 0.125])  # gamma^k of rows summing k rewards
+    y = double_dqn_target(online, target, BATCH["reward"], BATCH["next_obs"], BATCH["terminated"], discount)
+    assert y.tolist() == pytest.approx([1.0 + 0.5 * 1.5, -1.0, 0.5 + 0.125 * 2.0])
+
+
+def test_learner_uses_a_batchs_discount_and_gamma_without_one():
+    rng = np.random.default_rng(0)
+    obs = rng.integers(0, 255, size=(4, 4, 84, 84), dtype=np.uint8)
+    batch = ReplayBatch(obs, np.arange(4), np.ones(4, np.float32), obs, np.zeros(4, np.float32),
+                        np.ones(4, np.float32), np.arange(4), 1.0)
+    td = {}
+    for name, disc in (("none", None), ("gamma", np.full(4, 0.99, np.float32)), ("zero", np.zeros(4, np.float32))):
+        learner = Learner(None, LearnerConfig(seed=3, target_sync=1000))
+        td[name] = learner.update(batch._replace(discount=disc))["td"]
+    assert np.allclose(td["none"], td["gamma"], atol=1e-5)
+    q = td["zero"] - 1.0  # with discount 0 the target is the reward alone: td = 1 - Q(s, a)
+    assert not np.allclose(td["none"], td["zero"]) and np.allclose(td["zero"], 1.0 + q, atol=1e-6)
+
+
 def test_double_dqn_loss_and_td_by_hand():
     online, target = linear(ONLINE), linear(TARGET)
     loss, td = double_dqn_loss(online, target, gamma=0.99, huber_delta=1.0, **BATCH)

@@ -79,6 +79,23 @@ def test_dqfd_run_collects_pretrains_mixes_and_resumes(tmp_path):
         train(config_from_mapping({**dqfd, "total_decisions": 256}), tmp_path, log=lambda *_: None)
 
 
+def test_an_n_step_dqfd_run_links_its_transitions_and_resumes(tmp_path):
+    import torch
+
+    from herd_policy.replay import PrioritizedReplay
+
+    nstep = {**TINY, "regime": "smoke-nstep", "total_decisions": 128, "replay": {"capacity": 256, "n_step": 3},
+             "demos": {"expert": "simple", "decisions": 48, "pretrain_updates": 4, "batch_fraction": 0.25}}
+    run = train(config_from_mapping(nstep), tmp_path, log=lambda *_: None)
+    agent, demos = PrioritizedReplay.load(run / "replay.npz"), PrioritizedReplay.load(run / "demos.npz")
+    for buf in (agent, demos):  # each environment's transitions are chained, episode by episode
+        assert buf.config.n_step == 3 and (buf.succ[:buf.added] >= 0).sum() >= buf.added // 2
+    _, last, _, disc = agent.n_step_returns(np.arange(64), 0.99)
+    assert (disc <= 0.99 + 1e-6).all() and (disc < 0.98).any() and (last != np.arange(64)).any()
+    train(config_from_mapping({**nstep, "total_decisions": 192}), tmp_path, log=lambda *_: None)
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["counters"]["decisions"] == 192
+
+
 def test_resuming_with_a_different_config_is_refused(tmp_path):
     train(config_from_mapping({**TINY, "total_decisions": 64, "eval_every": 0}), tmp_path, log=lambda *_: None)
     other = config_from_mapping({**TINY, "total_decisions": 128, "eval_every": 0, "learner": {"lr": 3e-4}})
@@ -121,6 +138,10 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     bf16 = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16.yaml"))
     assert bf16.learner.bf16 and not dqfd.learner.bf16
     assert dataclasses.replace(bf16, regime=dqfd.regime, learner=dataclasses.replace(bf16.learner, bf16=False)) == dqfd
+    # The n-step check is the bf16 regime with 5-step returns, nothing else.
+    nstep = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-nstep-bf16.yaml"))
+    assert nstep.replay.n_step == 5 and bf16.replay.n_step == 1
+    assert dataclasses.replace(nstep, regime=bf16.regime, replay=dataclasses.replace(nstep.replay, n_step=1)) == bf16
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"learning_rate": 1}))
     with pytest.raises(ValueError, match="unknown key"):
@@ -173,3 +194,5 @@ def test_the_shipped_models_regime_still_hashes_as_its_model_file_says():
     cfg = load_train_config(str(here / "config" / "train_filter-dqfd.yaml"))
     tuned = dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, td_weight=0.1))
     assert tuned.hash() != meta["config_hash"]
+    nstep = dataclasses.replace(cfg, replay=dataclasses.replace(cfg.replay, n_step=5))
+    assert nstep.hash() != meta["config_hash"]
