@@ -142,6 +142,10 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     nstep = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-nstep-bf16.yaml"))
     assert nstep.replay.n_step == 5 and bf16.replay.n_step == 1
     assert dataclasses.replace(nstep, regime=bf16.regime, replay=dataclasses.replace(nstep.replay, n_step=1)) == bf16
+    # ... and the pixel check is the bf16 regime seeing sheep as pixels, rewards unchanged.
+    pixels = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-pixels-bf16.yaml"))
+    assert pixels.env.sheep_mode == "pixels" and bf16.env.sheep_mode == "circle"
+    assert dataclasses.replace(pixels, regime=bf16.regime, env=dataclasses.replace(pixels.env, sheep_mode="circle")) == bf16
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"learning_rate": 1}))
     with pytest.raises(ValueError, match="unknown key"):
