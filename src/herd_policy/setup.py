@@ -9,6 +9,7 @@ CONSOLE_SCRIPTS = [
     "train = herd_policy.train:main",
     "policy = herd_policy.policy_node:main",
     "diagnose = herd_policy.diagnose:main",
+    "dagger = herd_policy.dagger:main",
 ]
 
 setup(

@@ -70,9 +70,9 @@ class DemoConfig:
 class ExpertLabeller:
     """One snapped expert per environment of a HerdVecEnv, following the learner's episodes."""
 
-    def __init__(self, env, expert: str):
+    def __init__(self, env, expert: str, **rule_params):
         self.env = env
-        self.experts = [SnappedRule(expert) for _ in range(env.n)]
+        self.experts = [SnappedRule(expert, **rule_params) for _ in range(env.n)]
         for i in range(env.n):
             self.start(i)
 
@@ -84,6 +84,17 @@ class ExpertLabeller:
     def labels(self) -> np.ndarray:
         """The experts' actions ``(B,)`` for the environments' current states."""
         return np.array([e.rule_action(observe(self.env.sim, i)) for i, e in enumerate(self.experts)], dtype=np.int64)
+
+    def waypoint_distance(self) -> np.ndarray:
+        """Distance ``(B,)`` px from each shepherd to the waypoint its expert chose at the last
+        :meth:`labels` (inf where the expert has none)."""
+        pos = self.env.sim.state.shepherd_pos
+        out = np.full(self.env.n, np.inf)
+        for i, e in enumerate(self.experts):
+            w = e.subgoal
+            if w is not None:
+                out[i] = float(np.hypot(*(np.asarray(w) - pos[i])))
+        return out
 
 
 def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, log=print) -> dict:

@@ -116,13 +116,9 @@ def _section(cls, data, where):
     return dataclass_from_mapping(cls, data, where)
 
 
-def config_from_mapping(data: dict) -> TrainConfig:
-    data = dict(data or {})
-    top = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = set(data) - top
-    if unknown:
-        raise ValueError(f"unknown key(s) in training config: {sorted(unknown)}; allowed: {sorted(top)}")
-    env = dict(data.pop("env", None) or {})
+def env_from_mapping(env: dict | None) -> EnvConfig:
+    """The ``env`` section of a regime YAML (YAML lists become the tuples EnvConfig holds)."""
+    env = dict(env or {})
     env_kwargs = {}
     if "scenarios" in env:
         env_kwargs["scenarios"] = tuple(env.pop("scenarios"))
@@ -130,10 +126,20 @@ def config_from_mapping(data: dict) -> TrainConfig:
         if key in env:
             env_kwargs[key] = _section(cls, env.pop(key), f"env.{key}")
     env_kwargs.update(env)
+    return EnvConfig(**env_kwargs)
+
+
+def config_from_mapping(data: dict) -> TrainConfig:
+    data = dict(data or {})
+    top = {f.name for f in dataclasses.fields(TrainConfig)}
+    unknown = set(data) - top
+    if unknown:
+        raise ValueError(f"unknown key(s) in training config: {sorted(unknown)}; allowed: {sorted(top)}")
+    env = env_from_mapping(data.pop("env", None))
     kwargs = {k: v for k, v in data.items() if k not in ("sim", "learner", "replay", "epsilon", "demos")}
     return TrainConfig(
         sim=config_from_dict(data["sim"]) if "sim" in data else TrainConfig().sim,
-        env=EnvConfig(**env_kwargs),
+        env=env,
         learner=_section(LearnerConfig, data.get("learner"), "learner"),
         replay=_section(ReplayConfig, data.get("replay"), "replay"),
         epsilon=_section(EpsilonSchedule, data.get("epsilon"), "epsilon"),
