@@ -80,9 +80,9 @@ def main() -> None:
     if cfg.demos.enabled:
         demos = PrioritizedReplay(dataclasses.replace(cfg.replay, capacity=2048), rng=1)
         collect_demos(HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=cfg.seed + 1), cfg.demos.expert, 2048, demos,
-                      log=lambda *_: None)
+                      log=lambda *_: None, **cfg.demos.expert_params)
         n_demo = int(round(cfg.batch_size * cfg.demos.batch_fraction))
-        labeller = ExpertLabeller(env, cfg.demos.expert) if cfg.demos.label_agent else None
+        labeller = ExpertLabeller(env, cfg.demos.expert, **cfg.demos.expert_params) if cfg.demos.label_agent else None
     rng = np.random.default_rng(0)
     print(f"regime {cfg.regime}: {cfg.n_envs} envs, {cfg.sim.n_sheep} sheep, 1 update / {cfg.decisions_per_update} "
           f"decisions, batch {cfg.batch_size}, channels_last={cfg.learner.channels_last}, bf16={cfg.learner.bf16}, "

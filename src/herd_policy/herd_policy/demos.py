@@ -22,7 +22,7 @@ DQfD bootstraps the same Q-network from an expert's decisions and keeps learning
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
@@ -38,6 +38,8 @@ class DemoConfig:
 
     expert: str | None = None
     """Rule controller whose snapped decisions are the demonstrations ("complex", "simple"); None = none."""
+    expert_params: dict = field(default_factory=dict)
+    """Parameters of the expert rule (``herd_baselines.params``), e.g. ``{steering: direct}``."""
     decisions: int = 50_000
     """Demonstration transitions collected once, at the start of the run."""
     pretrain_updates: int = 20_000
@@ -57,6 +59,15 @@ class DemoConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"demos.{name} must be a non-negative integer, got {v!r}")
+        if not isinstance(self.expert_params, dict):
+            raise ValueError(f"demos.expert_params must be a mapping of rule parameters, got {self.expert_params!r}")
+        if self.expert is not None:
+            from herd_baselines.registry import make_controller
+
+            try:
+                make_controller(self.expert, **self.expert_params)
+            except (KeyError, TypeError, ValueError) as err:
+                raise ValueError(f"demos.expert {self.expert!r} with {self.expert_params}: {err}") from err
         if self.expert is not None and self.decisions < 1:
             raise ValueError("demos.decisions must be >= 1 when an expert is set")
         if not 0.0 <= self.batch_fraction < 1.0:
@@ -97,13 +108,13 @@ class ExpertLabeller:
         return out
 
 
-def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, log=print) -> dict:
+def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, log=print, **rule_params) -> dict:
     """Run ``env`` (a HerdVecEnv) with one snapped ``expert`` per environment until ``decisions``
     transitions are stored in ``replay``; returns counts of the finished episodes' statuses.
 
     Each expert is reset on its environment's episode (world, config, seed) whenever it starts.
     """
-    experts = ExpertLabeller(env, expert)
+    experts = ExpertLabeller(env, expert, **rule_params)
     obs = env.observation()
     statuses: dict[str, int] = {}
     stored = 0

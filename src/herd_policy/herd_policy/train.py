@@ -162,7 +162,7 @@ def _collect(cfg: TrainConfig, log) -> PrioritizedReplay:
     demos = PrioritizedReplay(_demo_replay_config(cfg), rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 29])))
     t0 = time.monotonic()
     env = HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=cfg.seed + cfg.demos.seed_offset)
-    statuses = collect_demos(env, cfg.demos.expert, cfg.demos.decisions, demos, log)
+    statuses = collect_demos(env, cfg.demos.expert, cfg.demos.decisions, demos, log, **cfg.demos.expert_params)
     log(f"  {len(demos):,} demonstrations of snapped '{cfg.demos.expert}' in {time.monotonic() - t0:.0f} s; "
         f"finished episodes: {statuses}")
     return demos
@@ -218,7 +218,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                  ("epsilon", f"{cfg.epsilon.start}->{cfg.epsilon.mid}@{cfg.epsilon.mid_step}->"
                              f"{cfg.epsilon.end}@{cfg.epsilon.end_step}"), ("scenarios", cfg.env.scenarios),
                  ("max_steps", cfg.sim.episode.max_steps), ("sheep", cfg.sim.n_sheep),
-                 ("demonstrations", f"{cfg.demos.decisions:,} of {cfg.demos.expert}, "
+                 ("demonstrations", f"{cfg.demos.decisions:,} of {cfg.demos.expert} {cfg.demos.expert_params or ''}, "
                                     f"{cfg.demos.pretrain_updates:,} pre-training updates, "
                                     f"{cfg.demos.batch_fraction:.0%} of batches" if cfg.demos.enabled else "none")]:
         log(f"  {k:>18}: {v}")
@@ -289,7 +289,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         if train_csv.tell() == 0:
             train_log.writerow(["decisions", "episode", "scenario", "seed", "status", "steps", "return", "epsilon"])
         n_demo = int(round(cfg.batch_size * cfg.demos.batch_fraction)) if cfg.demos.enabled else 0
-        labeller = ExpertLabeller(env, cfg.demos.expert) if cfg.demos.enabled and cfg.demos.label_agent else None
+        labeller = ExpertLabeller(env, cfg.demos.expert, **cfg.demos.expert_params) if cfg.demos.enabled and cfg.demos.label_agent else None
         obs = env.observation()
         t_loop = time.monotonic()
         last_print = t_loop

@@ -107,6 +107,8 @@ class TrainConfig:
             d["learner"].pop("td_weight")
         if self.replay.n_step == 1:
             d["replay"].pop("n_step")
+        if not self.demos.expert_params:
+            d["demos"].pop("expert_params")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

@@ -146,6 +146,13 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     pixels = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-pixels-bf16.yaml"))
     assert pixels.env.sheep_mode == "pixels" and bf16.env.sheep_mode == "circle"
     assert dataclasses.replace(pixels, regime=bf16.regime, env=dataclasses.replace(pixels.env, sheep_mode="circle")) == bf16
+    # ... and the direct-expert check is the bf16 regime with the rule's steering law changed.
+    direct = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-direct-bf16.yaml"))
+    assert direct.demos.expert_params == {"steering": "direct"} and bf16.demos.expert_params == {}
+    assert dataclasses.replace(direct, regime=bf16.regime, demos=dataclasses.replace(direct.demos, expert_params={})) == bf16
+    assert direct.hash() != bf16.hash()
+    with pytest.raises(ValueError, match="no_such_gain"):
+        config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"learning_rate": 1}))
     with pytest.raises(ValueError, match="unknown key"):
