@@ -53,7 +53,7 @@ from herd_policy.labelled_frames import LabelledFrames
 from herd_policy.model import save_model
 from herd_policy.network import QNetwork
 from herd_policy.symmetry import augment
-from herd_policy.train import CheckpointError, evaluate_greedy, model_meta
+from herd_policy.train import CheckpointError, _read_csv, evaluate_greedy, model_meta
 
 CHECKPOINT_FORMAT = "herd-dagger-checkpoint-v1"
 ROUND_FIELDS = ["round", "beta", "decisions", "samples", "episodes", "success", "timeout", "on_policy_agreement",
@@ -114,13 +114,6 @@ def _write_row(path: Path, fields: list[str], row: dict) -> None:
         if new:
             w.writeheader()
         w.writerow(row)
-
-
-def _read_csv(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    with open(path, newline="") as fh:
-        return list(csv.DictReader(fh))
 
 
 def plot_rounds(run: Path) -> None:
