@@ -53,7 +53,7 @@ from herd_policy.labelled_frames import LabelledFrames
 from herd_policy.model import save_model
 from herd_policy.network import QNetwork
 from herd_policy.symmetry import augment
-from herd_policy.train import CheckpointError, _read_csv, evaluate_greedy, model_meta
+from herd_policy.train import _read_csv, evaluate_greedy, model_meta, read_checkpoint
 
 CHECKPOINT_FORMAT = "herd-dagger-checkpoint-v1"
 ROUND_FIELDS = ["round", "beta", "decisions", "samples", "episodes", "success", "timeout", "on_policy_agreement",
@@ -144,20 +144,6 @@ def plot_rounds(run: Path) -> None:
     plt.close(fig)
 
 
-def _load_checkpoint(run: Path, cfg: DaggerConfig) -> dict:
-    path = run / "checkpoint.pt"
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:
-        raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {err}") from err
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} is not a herd DAgger checkpoint")
-    if ckpt["config_hash"] != cfg.hash():
-        raise CheckpointError(f"{path} was written with config hash {ckpt['config_hash']}, this config is "
-                              f"{cfg.hash()}: refusing to mix runs (use another --runs directory or seed)")
-    return ckpt
-
-
 def dagger(cfg: DaggerConfig, runs: Path, resume: bool = True, log=print) -> Path:
     """Run rounds until ``cfg.rounds`` are done (or SIGINT / SIGTERM); returns the run directory."""
     torch.set_num_threads(cfg.threads)
@@ -166,7 +152,7 @@ def dagger(cfg: DaggerConfig, runs: Path, resume: bool = True, log=print) -> Pat
     learner = ImitationLearner(cfg)
     counters = {"round": 0, "decisions": 0, "updates": 0, "episodes": 0, "wall_s": 0.0, "best_eval": -1.0}
     if resume and (run / "checkpoint.pt").exists():
-        ckpt = _load_checkpoint(run, cfg)
+        ckpt = read_checkpoint(run / "checkpoint.pt", CHECKPOINT_FORMAT, "DAgger", cfg.hash())
         learner.load_state_dict(ckpt["learner"])
         counters.update(ckpt["counters"])
         data = LabelledFrames.load(run, counters["round"]) if counters["round"] else LabelledFrames(cfg.env.frame_stack)

@@ -70,17 +70,23 @@ def save_checkpoint(run: Path, cfg: TrainConfig, learner: Learner, replay: Prior
     tmp.replace(run / "checkpoint.pt")
 
 
-def load_checkpoint(run: Path, cfg: TrainConfig) -> dict:
-    path = run / "checkpoint.pt"
+def read_checkpoint(path: Path, fmt: str, what: str, config_hash: str) -> dict:
+    """The checkpoint dict at ``path`` of format ``fmt`` written with ``config_hash``;
+    CheckpointError naming the file when it is unreadable, of another format or another config."""
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:
         raise CheckpointError(f"checkpoint {path} is corrupt or unreadable: {err}") from err
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} is not a herd training checkpoint")
-    if ckpt["config_hash"] != cfg.hash():
+    if not isinstance(ckpt, dict) or ckpt.get("format") != fmt:
+        raise CheckpointError(f"{path} is not a herd {what} checkpoint")
+    if ckpt["config_hash"] != config_hash:
         raise CheckpointError(f"{path} was written with config hash {ckpt['config_hash']}, this config is "
-                              f"{cfg.hash()}: refusing to mix runs (use another --runs directory or seed)")
+                              f"{config_hash}: refusing to mix runs (use another --runs directory or seed)")
+    return ckpt
+
+
+def load_checkpoint(run: Path, cfg: TrainConfig) -> dict:
+    ckpt = read_checkpoint(run / "checkpoint.pt", CHECKPOINT_FORMAT, "training", cfg.hash())
     files = [("replay", "replay.npz")]
     if cfg.demos.enabled and (run / "demos.npz").exists():  # absent: stopped while collecting, collect again
         files.append(("demos", "demos.npz"))
