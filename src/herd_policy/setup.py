@@ -10,6 +10,7 @@ CONSOLE_SCRIPTS = [
     "policy = herd_policy.policy_node:main",
     "diagnose = herd_policy.diagnose:main",
     "dagger = herd_policy.dagger:main",
+    "snapshots = herd_policy.snapshots:main",
 ]
 
 setup(

@@ -5,6 +5,10 @@ A model file (``torch.save`` of a dict, loaded with ``weights_only=True``) carri
 ``env`` (the observation/action settings the policy was trained with: sheep_mode, action
 params, planner params), ``train`` (the full training config), ``config_hash``, ``decisions``.
 The policy node and the evaluator rebuild the network from the file alone.
+
+An *ensemble* model file (:func:`save_ensemble`) has ``members`` (a list of weight dicts of the
+same network) in place of ``weights`` and ``member_files`` (name, sha256, decisions and config
+hash of each source file); :func:`load_model` returns it as a :class:`QEnsemble`.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ import torch
 
 from herd_planner.params import PlannerParams
 from herd_policy.actions import ActionParams
-from herd_policy.network import QNetwork
+from herd_policy.network import QEnsemble, QNetwork
 
 MODEL_FORMAT = "herd-dqn-v1"
 
@@ -78,9 +82,7 @@ def file_sha256(path) -> str:
     return h.hexdigest()
 
 
-def load_model(path) -> tuple[QNetwork, dict]:
-    """(network in eval mode, metadata) from a model file; ModelError naming the file otherwise."""
-    path = Path(path)
+def _read_blob(path: Path) -> dict:
     if not path.is_file():
         raise ModelError(f"model file not found: {path}")
     try:
@@ -89,13 +91,68 @@ def load_model(path) -> tuple[QNetwork, dict]:
         raise ModelError(f"model file {path} is corrupt or not a torch file: {err}") from err
     if not isinstance(blob, dict) or blob.get("format") != MODEL_FORMAT:
         raise ModelError(f"{path} is not a herd model file (format {MODEL_FORMAT!r})")
+    return blob
+
+
+def _network(config: dict, weights: dict) -> QNetwork:
+    net = QNetwork.from_config(config)
+    net.load_state_dict(weights)
+    return net
+
+
+def load_model(path) -> tuple[QNetwork | QEnsemble, dict]:
+    """(network in eval mode, metadata) from a model file; ModelError naming the file otherwise."""
+    path = Path(path)
+    blob = _read_blob(path)
     try:
-        net = QNetwork.from_config(blob["network"])
-        net.load_state_dict(blob["weights"])
+        if "members" in blob:
+            net = QEnsemble([_network(blob["network"], w) for w in blob["members"]])
+        else:
+            net = _network(blob["network"], blob["weights"])
     except (KeyError, RuntimeError, ValueError, TypeError) as err:
         raise ModelError(f"model file {path} does not match its network config: {err}") from err
     net.eval()
-    meta = {k: v for k, v in blob.items() if k != "weights"}
+    meta = {k: v for k, v in blob.items() if k not in ("weights", "members")}
     meta["actions"] = ActionParams(**blob["env"]["actions"])
     meta["planner"] = PlannerParams(**blob["env"]["planner"])
     return net, meta
+
+
+def save_ensemble(path, member_paths: list) -> Path:
+    """One model file averaging the Q-values of ``member_paths`` (single-network model files).
+
+    The members must share network, observation (sheep_mode, frame_stack), actions and planner;
+    ``env`` and ``train`` are taken from the first member, ``decisions`` is the members' largest.
+    """
+    member_paths = [Path(p) for p in member_paths]
+    if not member_paths:
+        raise ModelError("an ensemble needs at least one member model file")
+    blobs = [_read_blob(p) for p in member_paths]
+    for p, b in zip(member_paths, blobs):
+        if "weights" not in b:
+            raise ModelError(f"{p} is itself an ensemble; list its member files instead")
+        for key in ("network", "env"):
+            if b.get(key) != blobs[0].get(key):
+                raise ModelError(f"{p} has another {key} than {member_paths[0]}: {b.get(key)} vs {blobs[0].get(key)}")
+        try:
+            _network(b["network"], b["weights"])
+        except (KeyError, RuntimeError, ValueError, TypeError) as err:
+            raise ModelError(f"model file {p} does not match its network config: {err}") from err
+    hashes = {b.get("config_hash") for b in blobs}
+    blob = {
+        "format": MODEL_FORMAT,
+        "network": blobs[0]["network"],
+        "members": [b["weights"] for b in blobs],
+        "member_files": [{"name": p.name, "sha256": file_sha256(p), "decisions": int(b.get("decisions", 0)),
+                          "config_hash": b.get("config_hash")} for p, b in zip(member_paths, blobs)],
+        "env": blobs[0]["env"],
+        "train": blobs[0].get("train"),
+        "config_hash": hashes.pop() if len(hashes) == 1 else "mixed",
+        "decisions": max(int(b.get("decisions", 0)) for b in blobs),
+    }
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(blob, tmp)
+    tmp.replace(path)
+    return path

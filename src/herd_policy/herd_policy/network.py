@@ -6,6 +6,9 @@ scaled to [0, 1] inside :meth:`QNetwork.forward`. Output: Q-values ``(B, n_actio
 
 The constructor arguments are recorded in :attr:`QNetwork.config` so a checkpoint can rebuild
 the network without the trainer: ``QNetwork.from_config(ckpt["network"])``.
+
+:class:`QEnsemble` makes several such networks (snapshots of one run) act as one by averaging
+their Q-values.
 """
 
 from __future__ import annotations
@@ -59,3 +62,33 @@ class QNetwork(nn.Module):
         """``obs (B, C, S, S)`` uint8 (or float already in [0, 1]) -> Q-values ``(B, n_actions)``."""
         x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
         return self.head(self.features(x))
+
+
+class QEnsemble(nn.Module):
+    """Q-networks of one architecture acting as one: the mean of their Q-values.
+
+    This is Averaged-DQN's estimate (Anschel et al. 2017) used at acting time: DQN's greedy
+    policy swings between nearby snapshots of one run, and their average is steadier than any
+    one of them. Same call signature and output as :class:`QNetwork`.
+    """
+
+    def __init__(self, members: list[QNetwork]):
+        super().__init__()
+        members = list(members)
+        if not members:
+            raise ValueError("QEnsemble needs at least one member network")
+        for i, m in enumerate(members):
+            if not isinstance(m, QNetwork):
+                raise ValueError(f"QEnsemble member {i} is a {type(m).__name__}, not a QNetwork")
+            if m.config != members[0].config:
+                raise ValueError(f"QEnsemble member {i} has network {m.config}, member 0 has {members[0].config}")
+        self.members = nn.ModuleList(members)
+
+    @property
+    def config(self) -> dict:
+        """The members' (common) QNetwork config."""
+        return self.members[0].config
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
+        return torch.stack([m(x) for m in self.members]).mean(dim=0)

@@ -11,7 +11,8 @@ A run lives in ``<runs>/<regime>__seed<seed>/``: ``config.yaml``, ``checkpoint.p
 optimizer, counters, RNG states, config hash) + ``replay.npz`` (buffer and priorities),
 ``demos.npz`` (demonstrations, with DQfD), ``train.csv`` (episodes), ``eval.csv``,
 ``learning_curve.png``, ``model.pt`` (the latest greedy policy as a shippable model file) and
-``best_model.pt`` (the policy of the best greedy evaluation on the held-out seeds). Re-running the same command resumes where the last
+``best_model.pt`` (the policy of the best greedy evaluation on the held-out seeds) and
+``snapshots/model_<decisions>.pt`` (every evaluated policy). Re-running the same command resumes where the last
 checkpoint stopped (episodes in flight restart); a different config is refused.
 """
 
@@ -43,6 +44,7 @@ from herd_sim.control import run_episodes
 from herd_sim.episode import make_episode
 
 CHECKPOINT_FORMAT = "herd-train-checkpoint-v1"
+SNAPSHOT_DIR = "snapshots"
 
 
 class CheckpointError(ValueError):
@@ -218,6 +220,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         cfg_file.write_text(yaml.safe_dump(cfg.to_dict(), sort_keys=False))
         for name in ("train.csv", "eval.csv", "demos.npz", "best_model.pt"):
             (run / name).unlink(missing_ok=True)
+        for old in (run / SNAPSHOT_DIR).glob("model_*.pt"):  # a fresh run's snapshots are its own
+            old.unlink()
     log(f"run {cfg.run_name}  config hash {cfg.hash()}")
     for k, v in [("n_envs", cfg.n_envs), ("decisions/update", cfg.decisions_per_update), ("batch", cfg.batch_size),
                  ("lr", cfg.learner.lr), ("gamma", cfg.learner.gamma), ("replay", cfg.replay.capacity),
@@ -256,6 +260,10 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         score = float(np.mean([v["success"] for v in res.values()]))
         log(f"  eval @ {counters['decisions']:,}: " + ", ".join(f"{k} {v['success']:.2f}" for k, v in res.items()))
         save_model(run / "model.pt", learner.online, cfg.env, cfg.to_dict(), cfg.hash(), counters["decisions"])
+        # Every evaluated policy is kept: DQN's greedy policy swings between evaluations, and
+        # `ros2 run herd_policy snapshots` re-scores or averages them on more seeds afterwards.
+        save_model(run / SNAPSHOT_DIR / f"model_{counters['decisions']:09d}.pt", learner.online, cfg.env,
+                   cfg.to_dict(), cfg.hash(), counters["decisions"])
         if score > counters["best_eval"]:
             counters["best_eval"] = score
             save_model(run / "best_model.pt", learner.online, cfg.env, cfg.to_dict(), cfg.hash(), counters["decisions"])

@@ -40,6 +40,9 @@ def test_smoke_run_collects_updates_checkpoints_resumes_and_evaluates(tmp_path):
     second = torch.load(run / "checkpoint.pt", weights_only=False)["counters"]
     assert second["decisions"] == 256 and second["updates"] == (256 - 64) // 4 + 1
     assert len((run / "eval.csv").read_text().strip().splitlines()) == 1 + 2  # header + evals at 128, 256
+    # every evaluated policy is kept as a snapshot, named by its decisions
+    assert sorted(p.name for p in (run / "snapshots").iterdir()) == ["model_000000128.pt", "model_000000256.pt"]
+    assert load_model(run / "snapshots" / "model_000000128.pt")[1]["decisions"] == 128
 
     # The shipped-model path: the file alone rebuilds the controller, which runs an episode.
     net, meta = load_model(run / "model.pt")
