@@ -10,8 +10,8 @@ block of held-out seeds (default 2,000,000..; disjoint from the trainer's 1,000,
 seeds 0-199) and appends to ``<run>/snapshots/scores.csv``; already scored snapshots are skipped,
 so an interrupted scoring resumes.
 
-``snapshots ensemble <run> --top K --out FILE`` writes the K best-scored snapshots as one
-ensemble model file (mean of their Q-values, :class:`herd_policy.network.QEnsemble`);
+``snapshots ensemble <run> --top K --out FILE`` writes the K best-scored snapshots (``--ranking
+training``: best in the trainer's own ``eval.csv``) as one ensemble model file (mean of their Q-values, :class:`herd_policy.network.QEnsemble`);
 ``--members A.pt B.pt ...`` names the members instead. An ensemble should then be judged on seeds
 that did not choose its members (``herd_baselines evaluate --seed`` with yet another block).
 """
@@ -105,6 +105,28 @@ def top_snapshots(run: Path, k: int, cond: dict, from_decisions: int = 0) -> lis
     return [Path(run) / "snapshots" / r["file"] for r in rows[:k]]
 
 
+def top_by_training_eval(run: Path, k: int, from_decisions: int = 0) -> list[Path]:
+    """The ``k`` snapshots with the best mean success in the trainer's own ``eval.csv`` (its
+    held-out seeds; ties: the later one). Costs nothing, but rests on fewer episodes."""
+    if k < 1:
+        raise ValueError(f"--top must be >= 1, got {k}")
+    path = Path(run) / "eval.csv"
+    if not path.exists():
+        raise ValueError(f"{path} does not exist: is {run} a training run?")
+    snaps = dict(list_snapshots(run, from_decisions))
+    ranked = []
+    with open(path, newline="") as fh:
+        for r in csv.DictReader(fh):
+            d = int(r["decisions"])
+            if d in snaps:
+                rates = [float(v) for key, v in r.items() if key.endswith("_success")]
+                ranked.append((sum(rates) / len(rates), d))
+    if len(ranked) < k:
+        raise ValueError(f"only {len(ranked)} snapshots of {run} have a training evaluation; cannot pick {k}")
+    ranked.sort(reverse=True)
+    return [snaps[d] for _, d in ranked[:k]]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="snapshots", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -121,6 +143,8 @@ def main(argv=None) -> int:
             p.add_argument("--workers", type=int, default=2)
         else:
             p.add_argument("--top", type=int, default=None, help="average the K best-scored snapshots")
+            p.add_argument("--ranking", choices=("scores", "training"), default="scores",
+                           help="rank by `snapshots score` results (default) or the trainer's eval.csv")
             p.add_argument("--members", nargs="+", default=None, help="model files to average (instead of --top)")
             p.add_argument("--out", required=True, help="ensemble model file to write")
     args = ap.parse_args(argv)
@@ -143,8 +167,11 @@ def main(argv=None) -> int:
             else:
                 if not args.run:
                     raise ValueError("--top needs a run folder")
-                cond = _condition(args.seed, args.episodes, args.max_steps, args.fear, scenarios)
-                members = top_snapshots(Path(args.run), args.top, cond, args.from_decisions)
+                if args.ranking == "training":
+                    members = top_by_training_eval(Path(args.run), args.top, args.from_decisions)
+                else:
+                    cond = _condition(args.seed, args.episodes, args.max_steps, args.fear, scenarios)
+                    members = top_snapshots(Path(args.run), args.top, cond, args.from_decisions)
             out = save_ensemble(args.out, members)
             print(f"wrote {out}: mean Q of {len(members)} members: " + ", ".join(m.name for m in members))
     except (ValueError, OSError) as err:  # ModelError is a ValueError

@@ -9,7 +9,7 @@ import torch
 from herd_policy.controller import DQNController
 from herd_policy.model import ModelError, load_model, save_ensemble, save_model
 from herd_policy.network import QEnsemble, QNetwork
-from herd_policy.snapshots import list_snapshots, main, top_snapshots
+from herd_policy.snapshots import list_snapshots, main, top_by_training_eval, top_snapshots
 from herd_policy.env import EnvConfig
 from herd_sim.control import run_episodes
 from herd_sim.episode import make_episode
@@ -112,3 +112,19 @@ def test_bad_snapshot_commands_give_clear_errors(tmp_path, capsys):
     (tmp_path / "run" / "snapshots" / "model_000000001.pt").write_bytes(b"junk")
     assert main(["score", str(tmp_path / "run"), "--workers", "1", "--episodes", "1"]) == 2
     assert "model_000000001.pt" in capsys.readouterr().err
+
+
+def test_training_ranking_uses_the_trainers_eval_csv(tmp_path):
+    run = tmp_path / "run"
+    for d, net in zip((100, 200, 300), _nets(3)):
+        _snapshot(run / "snapshots" / f"model_{d:09d}.pt", net, d)
+    (run / "eval.csv").write_text("decisions,filter-0_success,filter-1_success,filter-0_steps,filter-1_steps\n"
+                                  "50,1.0,1.0,500,500\n"  # no snapshot at 50: not a candidate
+                                  "100,0.5,0.25,500,500\n200,0.75,0.5,500,500\n300,0.25,0.25,500,500\n")
+    assert [p.name for p in top_by_training_eval(run, 2)] == ["model_000000200.pt", "model_000000100.pt"]
+    assert [p.name for p in top_by_training_eval(run, 1, from_decisions=250)] == ["model_000000300.pt"]
+    with pytest.raises(ValueError, match="only 3 snapshots"):
+        top_by_training_eval(run, 4)
+    out = tmp_path / "ens.pt"
+    assert main(["ensemble", str(run), "--top", "2", "--ranking", "training", "--out", str(out)]) == 0
+    assert len(load_model(out)[0].members) == 2
