@@ -244,6 +244,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", action="append", default=[], metavar="NAME=YAML",
                    help="controller parameter file, e.g. complex=my.yaml (repeatable)")
     p.add_argument("--model", default=None, help="model file for the dqn controller (herd_policy)")
+    p.add_argument("--epsilon", type=float, default=0.0,
+                   help="dqn: probability of a random action per decision (default 0: greedy)")
     return p
 
 
@@ -274,7 +276,9 @@ def main(argv: list[str] | None = None) -> int:
             from herd_policy.model import load_model
 
             load_model(args.model)  # a missing or corrupt file fails here, naming it
-            params["dqn"] = {"model": str(Path(args.model).resolve())}
+            if not 0.0 <= args.epsilon <= 1.0:  # also refuses NaN
+                raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+            params["dqn"] = {"model": str(Path(args.model).resolve()), "epsilon": float(args.epsilon)}
         cfg = build_config(args.max_steps, args.fear, args.n_sheep, args.sim_config)
     except ValueError as err:
         print(f"evaluate: error: {err}", file=sys.stderr)
