@@ -1,4 +1,4 @@
-"""Learner-side costs on this CPU: double-DQN updates, rendering, prioritized replay.
+"""Learner-side costs on this CPU: double-DQN updates, rendering, prioritized replay, acting.
 
     python bench/bench_learner.py             # ~20 s: eager variants, render, replay
     python bench/bench_learner.py --compile   # + torch.compile variants (first compile ~30 s+)
@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from herd_policy.dqn import Learner, LearnerConfig
+from herd_policy.network import QEnsemble, QNetwork
 from herd_policy.render import StaticLayer, render_batch
 from herd_policy.replay import PrioritizedReplay, ReplayBatch, ReplayConfig
 from herd_sim.scenarios import make_scene
@@ -136,6 +137,25 @@ def bench_replay() -> None:
     print(f"  save {size / 1e6:.0f} MB in {ts:.2f} s, load in {tl:.2f} s")
 
 
+def bench_acting() -> None:
+    """One decision's forward pass (batch 1, as the policy node and the evaluator run it):
+    a single Q-network against snapshot ensembles of K members."""
+    print("== acting: Q-values of one 4x84x84 stack (batch 1, inference mode)")
+    obs = torch.randint(0, 256, (1, 4, 84, 84), dtype=torch.uint8)
+    base = None
+    for k in (1, 5, 10):
+        net = (QNetwork() if k == 1 else QEnsemble([QNetwork() for _ in range(k)])).eval()
+
+        def forward():
+            with torch.inference_mode():
+                net(obs)
+
+        med, mean, reps = timed(forward, 5, 1.0, 2000)
+        base = base or med
+        label = "single network" if k == 1 else f"ensemble of {k:2d}"
+        print(f"  {label:16s}  {med * 1e3:6.2f} ms/decision (mean {mean * 1e3:5.2f}, n={reps})  x{med / base:4.1f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--compile", action="store_true", help="also time torch.compile variants (slow first call)")
@@ -147,6 +167,7 @@ def main() -> None:
     bench_updates(args.compile)
     bench_render()
     bench_replay()
+    bench_acting()
 
 
 if __name__ == "__main__":
