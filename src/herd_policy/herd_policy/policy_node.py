@@ -6,7 +6,7 @@ driving a :class:`herd_policy.controller.DQNController`, plus the DQN's input fr
 ``local_view`` (sensor_msgs/Image, mono8, 84 x 84, row 0 = the top of the view).
 
 Parameters (read-only): ``model`` (model file; empty = the shipped
-``share/herd_policy/models/filter-dqfd.pt``), ``epsilon`` (random-action probability, default 0),
+``share/herd_policy/models/filter-dqfd-ensemble.pt``, five snapshots averaged), ``epsilon`` (random-action probability, default 0),
 ``threads`` (torch threads, default 1),
 and those of the shell (``sim_config``, ``seed``, ``velocity_source``). A missing or corrupt
 model stops the node at start-up with a message naming the file.
@@ -26,7 +26,7 @@ from herd_baselines.registry import register
 from herd_policy.controller import DQNController
 from herd_policy.model import ModelError, shipped_model_path
 
-SHIPPED_MODEL = "filter-dqfd.pt"
+SHIPPED_MODEL = "filter-dqfd-ensemble.pt"
 register("dqn", "herd_policy.controller:DQNController")
 
 
