@@ -29,6 +29,15 @@ class ModelError(ValueError):
     """A model file is missing, unreadable, corrupt or of another format (names the file)."""
 
 
+def _write(path: Path, blob: dict) -> Path:
+    """Atomic: a reader never sees half a model file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(blob, tmp)
+    tmp.replace(path)
+    return path
+
+
 def save_model(path, network: QNetwork, env_cfg, train: dict, config_hash: str, decisions: int) -> Path:
     path = Path(path)
     blob = {
@@ -41,11 +50,7 @@ def save_model(path, network: QNetwork, env_cfg, train: dict, config_hash: str, 
         "config_hash": config_hash,
         "decisions": int(decisions),
     }
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
-    return path
+    return _write(path, blob)
 
 
 def shipped_model_path(name: str) -> Path:
@@ -151,8 +156,4 @@ def save_ensemble(path, member_paths: list) -> Path:
         "decisions": max(int(b.get("decisions", 0)) for b in blobs),
     }
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(path)
-    return path
+    return _write(path, blob)
