@@ -25,6 +25,7 @@ import sys
 from pathlib import Path
 
 from herd_policy.model import load_model, save_ensemble
+from herd_policy.train import SNAPSHOT_DIR, _read_csv
 
 SNAPSHOT = re.compile(r"model_(\d+)\.pt$")
 SCORE_FIELDS = ["file", "decisions", "seed", "episodes", "max_steps", "fear", "scenarios", "mean_success"]
@@ -32,7 +33,7 @@ SCORE_FIELDS = ["file", "decisions", "seed", "episodes", "max_steps", "fear", "s
 
 def list_snapshots(run: Path, from_decisions: int = 0) -> list[tuple[int, Path]]:
     """(decisions, path) of the run's snapshots at or after ``from_decisions``, in order."""
-    folder = Path(run) / "snapshots"
+    folder = Path(run) / SNAPSHOT_DIR
     if not folder.is_dir():
         raise ValueError(f"{folder} does not exist: is {run} a training run (with snapshots)?")
     found = []
@@ -44,11 +45,8 @@ def list_snapshots(run: Path, from_decisions: int = 0) -> list[tuple[int, Path]]
 
 
 def read_scores(run: Path) -> list[dict]:
-    path = Path(run) / "snapshots" / "scores.csv"
-    if not path.exists():
-        return []
-    with open(path, newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    path = Path(run) / SNAPSHOT_DIR / "scores.csv"
+    rows = _read_csv(path)
     for r in rows:
         if set(SCORE_FIELDS) - set(r):
             raise ValueError(f"{path} is not a snapshot score file (columns {SCORE_FIELDS})")
@@ -71,7 +69,7 @@ def score(run: Path, from_decisions: int, episodes: int, seed: int, max_steps: i
 
     cond = _condition(seed, episodes, max_steps, fear, scenarios)
     done = {r["file"] for r in read_scores(run) if _same_condition(r, cond)}
-    path = Path(run) / "snapshots" / "scores.csv"
+    path = Path(run) / SNAPSHOT_DIR / "scores.csv"
     for decisions, snap in list_snapshots(run, from_decisions):
         if snap.name in done:
             continue
@@ -102,7 +100,7 @@ def top_snapshots(run: Path, k: int, cond: dict, from_decisions: int = 0) -> lis
     if len(rows) < k:
         raise ValueError(f"only {len(rows)} snapshots of {run} are scored under {cond}; run `snapshots score` first")
     rows.sort(key=lambda r: (float(r["mean_success"]), int(r["decisions"])), reverse=True)
-    return [Path(run) / "snapshots" / r["file"] for r in rows[:k]]
+    return [Path(run) / SNAPSHOT_DIR / r["file"] for r in rows[:k]]
 
 
 def top_by_training_eval(run: Path, k: int, from_decisions: int = 0) -> list[Path]:
@@ -115,12 +113,11 @@ def top_by_training_eval(run: Path, k: int, from_decisions: int = 0) -> list[Pat
         raise ValueError(f"{path} does not exist: is {run} a training run?")
     snaps = dict(list_snapshots(run, from_decisions))
     ranked = []
-    with open(path, newline="") as fh:
-        for r in csv.DictReader(fh):
-            d = int(r["decisions"])
-            if d in snaps:
-                rates = [float(v) for key, v in r.items() if key.endswith("_success")]
-                ranked.append((sum(rates) / len(rates), d))
+    for r in _read_csv(path):
+        d = int(r["decisions"])
+        if d in snaps:
+            rates = [float(v) for key, v in r.items() if key.endswith("_success")]
+            ranked.append((sum(rates) / len(rates), d))
     if len(ranked) < k:
         raise ValueError(f"only {len(ranked)} snapshots of {run} have a training evaluation; cannot pick {k}")
     ranked.sort(reverse=True)
