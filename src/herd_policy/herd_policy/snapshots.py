@@ -120,7 +120,7 @@ def top_by_training_eval(run: Path, k: int, from_decisions: int = 0) -> list[Pat
             ranked.append((sum(rates) / len(rates), d))
     if len(ranked) < k:
         raise ValueError(f"only {len(ranked)} snapshots of {run} have a training evaluation; cannot pick {k}")
-    ranked.sort(reverse=True)
+    ranked.sort(reverse=True)  # equal scores: the later (longer-trained) snapshot first
     return [snaps[d] for _, d in ranked[:k]]
 
 
