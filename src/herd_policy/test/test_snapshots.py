@@ -128,3 +128,12 @@ def test_training_ranking_uses_the_trainers_eval_csv(tmp_path):
     out = tmp_path / "ens.pt"
     assert main(["ensemble", str(run), "--top", "2", "--ranking", "training", "--out", str(out)]) == 0
     assert len(load_model(out)[0].members) == 2
+
+
+def test_training_ranking_breaks_ties_towards_the_longer_trained_snapshot(tmp_path):
+    run = tmp_path / "run"
+    for d, net in zip((100, 200, 300), _nets(3)):
+        _snapshot(run / "snapshots" / f"model_{d:09d}.pt", net, d)
+    (run / "eval.csv").write_text("decisions,filter-0_success,filter-1_success,filter-0_steps,filter-1_steps\n"
+                                  "100,0.5,0.5,500,500\n200,0.25,0.25,500,500\n300,0.75,0.25,500,500\n")
+    assert [p.name for p in top_by_training_eval(run, 2)] == ["model_000000300.pt", "model_000000100.pt"]
