@@ -26,6 +26,7 @@ import csv
 import json
 import multiprocessing as mp
 import os
+import signal
 import sys
 import time
 from collections import Counter
@@ -249,6 +250,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _exit_on_sigterm(signum, frame):
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from herd_sim.scenarios import SCENARIOS
@@ -286,8 +291,14 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # one torch thread per worker (dqn)
     command = "evaluate " + " ".join(sys.argv[1:] if argv is None else argv)
     t0 = time.perf_counter()
-    rows = evaluate(names, scenarios, args.episodes, args.seed, args.max_steps, args.fear, args.workers,
-                    args.n_sheep, args.sim_config, params)
+    # SIGTERM's default action would orphan the pool's workers, each mid-way through its block of
+    # seeds (minutes of CPU); as an exception it unwinds through the Pool's `with`, which ends them.
+    previous = signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    try:
+        rows = evaluate(names, scenarios, args.episodes, args.seed, args.max_steps, args.fear, args.workers,
+                        args.n_sheep, args.sim_config, params)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     summary = summarize(rows)
     wall = time.perf_counter() - t0
     print(format_table(summary))

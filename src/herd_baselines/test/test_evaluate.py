@@ -4,6 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -43,3 +48,43 @@ def test_cli_runs_writes_results_and_pictures(tmp_path, capsys):
 def test_cli_rejects_bad_arguments(args, capsys):
     assert main(args + ["--episodes", "1"] if "--episodes" not in args else args) == 2
     assert "error" in capsys.readouterr().err
+
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for status in Path("/proc").glob("[0-9]*/status"):
+        try:
+            fields = dict(line.split(":\t", 1) for line in status.read_text().splitlines() if ":\t" in line)
+        except OSError:  # the process ended while we looked
+            continue
+        if int(fields.get("PPid", "0").strip()) == pid:
+            found.add(int(status.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/status").read_text().find("State:\tZ") < 0
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc to find the workers")
+def test_sigterm_ends_the_worker_processes_too():
+    proc = subprocess.Popen([sys.executable, "-m", "herd_baselines.evaluate", "--controller", "simple",
+                             "--scenario", "filter-0", "--episodes", "400", "--workers", "2", "--max-steps", "5000"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    workers: set[int] = set()
+    while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        workers = {c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text(errors="replace")} \
+            if proc.poll() is None else set()
+        time.sleep(0.2)
+    assert len(workers) == 2, "the evaluation's two workers never started"
+    time.sleep(2.0)  # the workers are inside their blocks of seeds
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) != 0
+    deadline = time.monotonic() + 10
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(w) for w in workers), "workers outlived the terminated evaluation"
