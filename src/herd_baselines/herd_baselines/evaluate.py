@@ -22,12 +22,14 @@ controller (episode ``seed``, re-run with recording; its result is checked again
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import multiprocessing as mp
 import os
 import signal
 import sys
+import threading
 import time
 from collections import Counter
 from dataclasses import asdict
@@ -178,6 +180,25 @@ def _parse_params(items: list[str]) -> dict[str, dict]:
     return out
 
 
+@contextlib.contextmanager
+def _sigterm_as_exit():
+    """SIGTERM raises SystemExit while inside: its default action would orphan a Pool's workers,
+    each mid-way through its block of seeds (minutes of CPU); as an exception it unwinds through
+    the Pool's `with`, which terminates them. A no-op off the main thread (signals cannot be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _exit(signum, frame):
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, _exit)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def evaluate(controllers: list[str], scenarios: list[str], episodes: int, seed: int, max_steps: int,
              fear: float | None, workers: int, n_sheep: int = 3, sim_config: str | None = None,
              params: dict[str, dict] | None = None) -> list[dict]:
@@ -193,7 +214,7 @@ def evaluate(controllers: list[str], scenarios: list[str], episodes: int, seed: 
     else:
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        with mp.get_context("spawn").Pool(workers) as pool:
+        with mp.get_context("spawn").Pool(workers) as pool, _sigterm_as_exit():
             parts = pool.map(_worker, jobs, chunksize=1)
     rows = [r for part in parts for r in part]
     order = {(sc, c): k for k, (sc, c) in enumerate((sc, c) for sc in scenarios for c in controllers)}
@@ -250,10 +271,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _exit_on_sigterm(signum, frame):
-    raise SystemExit(128 + signum)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from herd_sim.scenarios import SCENARIOS
@@ -291,14 +308,8 @@ def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("OMP_NUM_THREADS", "1")  # one torch thread per worker (dqn)
     command = "evaluate " + " ".join(sys.argv[1:] if argv is None else argv)
     t0 = time.perf_counter()
-    # SIGTERM's default action would orphan the pool's workers, each mid-way through its block of
-    # seeds (minutes of CPU); as an exception it unwinds through the Pool's `with`, which ends them.
-    previous = signal.signal(signal.SIGTERM, _exit_on_sigterm)
-    try:
-        rows = evaluate(names, scenarios, args.episodes, args.seed, args.max_steps, args.fear, args.workers,
-                        args.n_sheep, args.sim_config, params)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    rows = evaluate(names, scenarios, args.episodes, args.seed, args.max_steps, args.fear, args.workers,
+                    args.n_sheep, args.sim_config, params)
     summary = summarize(rows)
     wall = time.perf_counter() - t0
     print(format_table(summary))

@@ -77,8 +77,7 @@ def test_sigterm_ends_the_worker_processes_too():
     deadline = time.monotonic() + 60
     workers: set[int] = set()
     while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:
-        workers = {c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text(errors="replace")} \
-            if proc.poll() is None else set()
+        workers = {c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text(errors="replace")}
         time.sleep(0.2)
     assert len(workers) == 2, "the evaluation's two workers never started"
     time.sleep(2.0)  # the workers are inside their blocks of seeds
