@@ -154,6 +154,15 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert direct.demos.expert_params == {"steering": "direct"} and bf16.demos.expert_params == {}
     assert dataclasses.replace(direct, regime=bf16.regime, demos=dataclasses.replace(direct.demos, expert_params={})) == bf16
     assert direct.hash() != bf16.hash()
+    # ... and the imitation-weight check fine-tunes the bf16 run with the supervised weight cut
+    # to 1 and no pre-training, nothing else.
+    w1 = config_from_mapping(yaml.safe_load(
+        (Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1.yaml").read_text()))
+    assert w1.learner.margin_weight == 1.0 and bf16.learner.margin_weight == 10.0
+    assert w1.init_model.endswith("model_002150000.pt") and not bf16.init_model
+    assert dataclasses.replace(w1, regime=bf16.regime, init_model="",
+                               learner=dataclasses.replace(w1.learner, margin_weight=10.0),
+                               demos=dataclasses.replace(w1.demos, pretrain_updates=10000)) == bf16
     with pytest.raises(ValueError, match="no_such_gain"):
         config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
     bad = tmp_path / "bad.yaml"
