@@ -42,8 +42,8 @@ learner:
   channels_last: true
   bf16: true
   # Supervised loss on demonstration rows: softmax cross-entropy of Q / temperature (DQfD's
-  # large-margin hinge stayed at chance level here: docs/results/dqn_filter_dqfd.md), weighted 10x
-  # so that it is not drowned by the TD loss's Huber gradients (rewards are ~5-50 per decision).
+  # large-margin hinge stayed at chance level here: docs/results/dqn_filter_dqfd.md), weighted 1x
+  # here (10x in filter-dqfd-bf16, the change this regime tests).
   supervised: softmax
   temperature: 1.0
   margin_weight: 1.0

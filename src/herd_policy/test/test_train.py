@@ -156,8 +156,7 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert direct.hash() != bf16.hash()
     # ... and the imitation-weight check fine-tunes the bf16 run with the supervised weight cut
     # to 1 and no pre-training, nothing else.
-    w1 = config_from_mapping(yaml.safe_load(
-        (Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1.yaml").read_text()))
+    w1 = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1.yaml"))
     assert w1.learner.margin_weight == 1.0 and bf16.learner.margin_weight == 10.0
     assert w1.init_model.endswith("model_002150000.pt") and not bf16.init_model
     assert dataclasses.replace(w1, regime=bf16.regime, init_model="",
