@@ -44,6 +44,7 @@ PAPER_SUCCESS = {  # FACTS.md, "Results to beat", fear 15
     ("filter-0", "dqn"): 0.74, ("filter-1", "dqn"): 0.96, ("fences-4-fixed", "dqn"): 0.46,  # the paper's learned
 }
 RULES = ("simple", "complex", "strombom")
+MODEL_CONTROLLERS = ("dqn", "dqn-fallback")  # the learned ones: need --model
 
 
 def build_config(max_steps: int, fear: float | None, n_sheep: int, sim_config: str | None = None):
@@ -230,7 +231,7 @@ def controller_params(names: list[str], params: dict[str, dict]) -> dict[str, di
     out = {}
     for n in names:
         p = getattr(make_controller(n, **params.get(n, {})), "params", None)
-        out[n] = params_to_dict(p) if p is not None else dict(params.get(n, {}))
+        out[n] = {**params.get(n, {}), **params_to_dict(p)} if p is not None else dict(params.get(n, {}))
     return out
 
 
@@ -252,7 +253,7 @@ def write_outputs(rows: list[dict], summary: list[dict], out: Path, command: str
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--controller", default="all",
-                   help="simple, complex, strombom, dqn (with --model), a comma list, or all (default: all rules)")
+                   help="simple, complex, strombom, dqn or dqn-fallback (with --model), a comma list, or all (default: all rules)")
     p.add_argument("--scenario", default="filter-0", help="scenario kind(s), comma separated")
     p.add_argument("--episodes", type=int, default=200, help="episodes per scenario and controller")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i: seed + i)")
@@ -265,7 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim-config", default=None, help="herd_sim YAML (default: built-in defaults)")
     p.add_argument("--params", action="append", default=[], metavar="NAME=YAML",
                    help="controller parameter file, e.g. complex=my.yaml (repeatable)")
-    p.add_argument("--model", default=None, help="model file for the dqn controller (herd_policy)")
+    p.add_argument("--model", default=None, help="model file for the dqn and dqn-fallback controllers (herd_policy)")
     p.add_argument("--epsilon", type=float, default=0.0,
                    help="dqn: probability of a random action per decision (default 0: greedy)")
     return p
@@ -292,15 +293,17 @@ def main(argv: list[str] | None = None) -> int:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
         params = _parse_params(args.params)
-        if "dqn" in names:
+        learned = [n for n in names if n in MODEL_CONTROLLERS]
+        if learned:
             if not args.model:
-                raise ValueError("the dqn controller needs --model PATH")
+                raise ValueError(f"the {learned[0]} controller needs --model PATH")
             from herd_policy.model import load_model
 
             load_model(args.model)  # a missing or corrupt file fails here, naming it
             if not 0.0 <= args.epsilon <= 1.0:  # also refuses NaN
                 raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
-            params["dqn"] = {"model": str(Path(args.model).resolve()), "epsilon": float(args.epsilon)}
+            for n in learned:
+                params[n] = {**params.get(n, {}), "model": str(Path(args.model).resolve()), "epsilon": float(args.epsilon)}
         cfg = build_config(args.max_steps, args.fear, args.n_sheep, args.sim_config)
     except ValueError as err:
         print(f"evaluate: error: {err}", file=sys.stderr)

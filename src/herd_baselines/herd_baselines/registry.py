@@ -20,6 +20,8 @@ CONTROLLERS: dict[str, str] = {
     "strombom": "herd_baselines.strombom:Strombom",
     # The learned policy (imported only when asked for: torch stays out of the rule nodes).
     "dqn": "herd_policy.controller:DQNController",
+    # The DQN with a rule taking over where its training never went (a split or left flock).
+    "dqn-fallback": "herd_policy.fallback:DQNWithFallback",
     # The rules restricted to the DQN's 8 noisy actions (the demonstrators of DQfD training).
     "snapped-simple": "herd_policy.expert:snapped_simple",
     "snapped-complex": "herd_policy.expert:snapped_complex",

@@ -162,6 +162,14 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert dataclasses.replace(w1, regime=bf16.regime, init_model="",
                                learner=dataclasses.replace(w1.learner, margin_weight=10.0),
                                demos=dataclasses.replace(w1.demos, pretrain_updates=10000)) == bf16
+    # ... and the free-episode check fine-tunes the w1 run where violations do not end episodes,
+    # with the penalty past a termination limit bounded and exploration held at its end value.
+    free = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-free.yaml"))
+    assert not free.sim.episode.violations and w1.sim.episode.violations
+    assert free.env.reward.termination_penalty == -10.0 and free.init_model.endswith("model_000900000.pt")
+    assert dataclasses.replace(free, regime=w1.regime, init_model=w1.init_model,
+                               sim=free.sim.replace(episode={"violations": True}),
+                               env=dataclasses.replace(free.env, reward=w1.env.reward), epsilon=w1.epsilon) == w1
     with pytest.raises(ValueError, match="no_such_gain"):
         config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
     bad = tmp_path / "bad.yaml"

@@ -1,0 +1,109 @@
+"""The DQN with a rule-based recovery: a learned driver, a rule where the learned one is blind.
+
+The DQN is trained in episodes that a violation ends (a flock spread over 30 px, a shepherd more
+than 60 px from it), so it never learns to regroup a split flock or to come back to a left one,
+and in evaluation it rarely does (docs/results/dqn_filter_ensemble.md, "Where the ensemble
+loses"). :class:`DQNWithFallback` lets the DQN act while the state is one its training saw and
+hands the decision to a rule controller (the simple rule by default) from the moment a
+termination limit is crossed until the flock is back inside the penalty thresholds (25 px,
+50 px: a hysteresis, so that the two do not alternate every decision). The DQN still sees every
+frame, so its frame stack is current when it takes over again.
+
+Implements the ``herd_sim.control.Controller`` protocol; ``mode`` is who acted last ("dqn" or
+"fallback") and ``fallback_decisions`` counts the rule's decisions in the episode.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from herd_policy.controller import DQNController
+from herd_policy.render import flock_circle
+from herd_sim.control import Observation
+from herd_sim.params import EpisodeParams
+
+_EP = EpisodeParams()
+
+
+@dataclass(frozen=True)
+class FallbackParams:
+    """When the rule takes over and hands back (px; defaults: herd_sim's violation thresholds)."""
+
+    rule: str = "simple"
+    """Registered rule controller that recovers (``herd_baselines.registry``)."""
+    enter_radius: float = _EP.flock_radius_limit
+    """Flock radius above which the rule takes over, px (30: training's termination limit)."""
+    enter_distance: float = _EP.shepherd_distance_limit
+    """Shepherd distance to the flock centre above which the rule takes over, px (60)."""
+    exit_radius: float = _EP.flock_radius_penalty
+    """The DQN takes over again once the radius is at most this ... px (25) ..."""
+    exit_distance: float = _EP.shepherd_distance_penalty
+    """... and the shepherd distance at most this, px (50)."""
+
+    def __post_init__(self) -> None:
+        for name in ("enter_radius", "enter_distance", "exit_radius", "exit_distance"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"{name} must be a positive finite number of px, got {v!r}")
+        if self.exit_radius > self.enter_radius or self.exit_distance > self.enter_distance:
+            raise ValueError("the exit thresholds must not exceed the enter thresholds "
+                             f"(radius {self.exit_radius} > {self.enter_radius} or distance "
+                             f"{self.exit_distance} > {self.enter_distance})")
+        if not isinstance(self.rule, str) or not self.rule or self.rule.startswith("dqn"):
+            raise ValueError(f"rule must name a rule controller, got {self.rule!r}")
+
+
+class DQNWithFallback:
+    """:class:`~herd_policy.controller.DQNController` that a rule relieves outside its training states."""
+
+    name = "dqn-fallback"
+    Params = FallbackParams
+
+    def __init__(self, params: FallbackParams | None = None, model: str | None = None, epsilon: float = 0.0,
+                 dqn: DQNController | None = None, **overrides):
+        from herd_baselines.registry import make_controller  # the rules live in herd_baselines
+
+        base = params or FallbackParams()
+        self.params = FallbackParams(**{**base.__dict__, **overrides}) if overrides else base
+        self.dqn = dqn if dqn is not None else DQNController(model=model, epsilon=epsilon)
+        self.rule = make_controller(self.params.rule)
+        self.mode = "dqn"
+        self.fallback_decisions = 0
+
+    @property
+    def subgoal(self):
+        return self.rule.subgoal if self.mode == "fallback" else self.dqn.subgoal
+
+    @property
+    def last_frame(self):
+        """The DQN's latest input frame (it renders one at every decision, the rule's too)."""
+        return self.dqn.last_frame
+
+    def reset(self, world, cfg, seed: int) -> None:
+        self.dqn.reset(world, cfg, seed)
+        self.rule.reset(world, cfg, seed)
+        self.mode = "dqn"
+        self.fallback_decisions = 0
+
+    def _choose_mode(self, obs: Observation) -> str:
+        centre, radius = flock_circle(obs.sheep_pos)
+        distance = float(np.hypot(*(np.asarray(obs.shepherd_pos, dtype=np.float64) - centre)))
+        p = self.params
+        if self.mode == "dqn" and (radius > p.enter_radius or distance > p.enter_distance):
+            return "fallback"
+        if self.mode == "fallback" and radius <= p.exit_radius and distance <= p.exit_distance:
+            return "dqn"
+        return self.mode
+
+    def act(self, obs: Observation) -> np.ndarray:
+        if not (np.all(np.isfinite(obs.sheep_pos)) and np.all(np.isfinite(obs.shepherd_pos))) or len(obs.sheep_pos) == 0:
+            return self.rule.act(obs)  # the rule's checks answer a broken observation with zero force
+        self.mode = self._choose_mode(obs)
+        force = self.dqn.act(obs)  # always: keeps the DQN's frame stack current
+        if self.mode == "fallback":
+            self.fallback_decisions += 1
+            force = self.rule.act(obs)
+        return force
