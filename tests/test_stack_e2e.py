@@ -67,6 +67,39 @@ def test_the_dqn_node_matches_the_in_process_dqn(tmp_path, tiny_model):
     assert float(ep["shepherd_path_m"]) == pytest.approx(ref.shepherd_path_m, abs=1e-6)
 
 
+def test_the_dqn_node_with_a_rule_fallback_matches_the_in_process_one(tmp_path, tiny_model):
+    from herd_policy.controller import DQNController
+    from herd_policy.fallback import DQNWithFallback
+
+    proc, summary, _ = bringup(tmp_path, "--controller", "dqn", "--model", str(tiny_model), "--fallback", "simple",
+                               "--scenario", "open", "--seed", "2", "--max-steps", "300")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (ep,) = summary["episodes"]
+    made = []
+    (ref,) = in_process(lambda: made.append(DQNWithFallback(model=str(tiny_model))) or made[-1], "open", [2], 300)
+    assert made[0].fallback_decisions > 0  # the untrained DQN leaves the flock: the rule acted
+    (alone,) = in_process(lambda: DQNController(str(tiny_model)), "open", [2], 300)
+    assert alone.shepherd_path_m != pytest.approx(ref.shepherd_path_m, abs=1e-6)
+    assert ep["status"] == ref.status
+    assert int(ep["steps"]) == ref.steps
+    assert float(ep["shepherd_path_m"]) == pytest.approx(ref.shepherd_path_m, abs=1e-6)
+
+
+def test_the_policy_node_refuses_an_unknown_fallback_rule_or_a_missing_file(tmp_path, tiny_model):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(next(_DOMAINS)))
+    p = subprocess.run([_exe("herd_policy", "policy"), "--ros-args", "-p", f"model:={tiny_model}", "-p",
+                        "fallback:=wolf"], capture_output=True, text=True, timeout=60, env=env)
+    assert p.returncode != 0
+    assert "unknown controller 'wolf'" in p.stdout + p.stderr, p.stdout + p.stderr
+    p = subprocess.run([_exe("herd_policy", "policy"), "--ros-args", "-p", f"model:={tiny_model}", "-p",
+                        "fallback:=simple", "-p", f"fallback_params:={tmp_path / 'none.yaml'}"],
+                       capture_output=True, text=True, timeout=60, env=env)
+    assert p.returncode != 0 and "none.yaml" in p.stdout + p.stderr, p.stdout + p.stderr
+    proc = subprocess.run([sys.executable, "-m", "herd_sim.bringup", "--controller", "simple", "--fallback", "simple"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and "--fallback applies to the dqn controller only" in proc.stderr
+
+
 def test_recording_the_run_gives_a_bag_whose_report_matches_the_summary(tmp_path):
     bag = tmp_path / "run.mcap"
     proc, summary, _ = bringup(tmp_path, "--controller", "simple", "--scenario", "open", "--seed", "4",

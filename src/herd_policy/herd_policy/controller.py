@@ -47,6 +47,7 @@ class DQNController:
         self.actions = meta["actions"]
         self.oracle = shared_oracle(meta["planner"])
         self._subgoal = None
+        self.last_geodesic = float("inf")
         self.last_frame = None
         self.last_q = None
 
@@ -63,8 +64,9 @@ class DQNController:
 
     def act(self, obs: Observation) -> np.ndarray:
         centre = obs.sheep_pos.mean(axis=0)
-        _, sub = self.oracle.query(self.world, centre[None])
+        dist, sub = self.oracle.query(self.world, centre[None])
         self._subgoal = sub[0]
+        self.last_geodesic = float(dist[0])  # px from the flock centre to the goal (inf: unknown)
         frame = render(self.layer, obs.shepherd_pos, obs.sheep_pos, obs.goal, self._subgoal, sheep_mode=self.sheep_mode)
         self.last_frame = frame
         if self.fresh:

@@ -7,7 +7,11 @@ driving a :class:`herd_policy.controller.DQNController`, plus the DQN's input fr
 
 Parameters (read-only): ``model`` (model file; empty = the shipped
 ``share/herd_policy/models/filter-dqfd-ensemble.pt``, five snapshots averaged), ``epsilon`` (random-action probability, default 0),
-``threads`` (torch threads, default 1),
+``threads`` (torch threads, default 1), ``fallback`` (a rule controller, e.g. ``simple``, that
+takes over from a crossed termination limit until the flock is back inside the penalty
+thresholds or on a stall in geodesic progress: :class:`herd_policy.fallback.DQNWithFallback`;
+default '' = the DQN alone), ``fallback_params`` (its YAML; '' = the shipped
+``share/herd_policy/config/fallback.yaml``),
 and those of the shell (``sim_config``, ``seed``, ``velocity_source``). A missing or corrupt
 model stops the node at start-up with a message naming the file.
 """
@@ -24,6 +28,7 @@ from sensor_msgs.msg import Image
 from herd_baselines.controller_node import ControllerNode, run
 from herd_baselines.registry import register
 from herd_policy.controller import DQNController
+from herd_policy.fallback import DQNWithFallback, FallbackParams
 from herd_policy.model import ModelError, shipped_model_path
 
 SHIPPED_MODEL = "filter-dqfd-ensemble.pt"
@@ -44,13 +49,29 @@ class PolicyNode(ControllerNode):
         self.declare_parameter("epsilon", 0.0, ParameterDescriptor(
             description="probability of a random action", read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
+        self.declare_parameter("fallback", "", ParameterDescriptor(
+            description="rule controller that takes over past a termination limit ('' = none, e.g. simple)",
+            read_only=True))
         model = self.get_parameter("model").value or str(shipped_model())
         try:
             ctrl = DQNController(model, epsilon=float(self.get_parameter("epsilon").value))
         except ModelError as err:
             raise ValueError(str(err)) from err
+        self.declare_parameter("fallback_params", "", ParameterDescriptor(
+            description="YAML of the fallback's thresholds ('' = share/herd_policy/config/fallback.yaml)",
+            read_only=True))
+        rule = str(self.get_parameter("fallback").value)
+        if rule:
+            from ament_index_python.packages import get_package_share_directory
+
+            from herd_baselines.params import load_params
+
+            path = self.get_parameter("fallback_params").value or str(
+                Path(get_package_share_directory("herd_policy")) / "config" / "fallback.yaml")
+            # ValueError (the node stops, saying why) for a bad file or an unknown rule.
+            ctrl = DQNWithFallback(load_params(FallbackParams, path), dqn=ctrl, rule=rule)
         self.pub_view = self.create_publisher(Image, "local_view", 10)
-        return ctrl, model
+        return ctrl, f"{model}, fallback {rule}" if rule else model
 
     def _answer(self, decision) -> None:
         super()._answer(decision)

@@ -26,14 +26,18 @@ class RecordingDQN:
     subgoal = None
     FORCE = np.array([123.0, -45.0])
 
-    def __init__(self):
+    def __init__(self, geodesics=()):
         self.frames = 0
+        self.geodesics = list(geodesics)  # px, one per decision (then the last one again)
+        self.last_geodesic = float("inf")
 
     def reset(self, world, cfg, seed):
         self.frames = 0
 
     def act(self, obs):
         self.frames += 1
+        if self.geodesics:
+            self.last_geodesic = self.geodesics.pop(0) if len(self.geodesics) > 1 else self.geodesics[0]
         return self.FORCE.copy()
 
 
@@ -59,7 +63,7 @@ def _flock(centre, radius):
 def test_the_rule_acts_between_a_crossed_limit_and_the_penalty_thresholds(scene):
     spec, sim = scene
     dqn = RecordingDQN()
-    ctrl = DQNWithFallback(dqn=dqn)
+    ctrl = DQNWithFallback(dqn=dqn, stall_decisions=0)  # the limits alone
     assert isinstance(ctrl, Controller)
     ctrl.reset(spec.scene.world, sim, seed=2)
     centre = spec.initial.sheep_pos[0].mean(axis=0)
@@ -75,12 +79,12 @@ def test_the_rule_acts_between_a_crossed_limit_and_the_penalty_thresholds(scene)
         assert np.array_equal(force, RecordingDQN.FORCE) == (who == "dqn")
         assert np.all(np.isfinite(force))
     assert dqn.frames == len(steps)  # the DQN's frame stack saw the rule's decisions too
-    assert ctrl.fallback_decisions == 2
+    assert ctrl.fallback_decisions == 2 and ctrl.mode_counts == {"dqn": 3, "fallback": 2, "limit": 2}
 
 
 def test_a_shepherd_far_from_the_flock_hands_over_too(scene):
     spec, sim = scene
-    ctrl = DQNWithFallback(dqn=RecordingDQN())
+    ctrl = DQNWithFallback(dqn=RecordingDQN(), stall_decisions=0)
     ctrl.reset(spec.scene.world, sim, seed=2)
     centre = spec.initial.sheep_pos[0].mean(axis=0)
     ctrl.act(_obs(spec, _flock(centre, 5.0), centre + [0.0, -65.0]))
@@ -91,6 +95,30 @@ def test_a_shepherd_far_from_the_flock_hands_over_too(scene):
     assert ctrl.mode == "dqn"
     ctrl.reset(spec.scene.world, sim, seed=3)
     assert ctrl.mode == "dqn" and ctrl.fallback_decisions == 0
+
+
+def test_a_stalled_dqn_hands_over_until_the_rule_makes_progress(scene):
+    spec, sim = scene
+    # Geodesic distance of the flock centre per decision: progress to 100 px, then 3 decisions
+    # within 5 px of that best (a stall at stall_decisions = 3), then the rule brings it to 96
+    # (not yet 5 px better) and 94 (better: the DQN again).
+    dqn = RecordingDQN([120.0, 110.0, 100.0, 99.0, 98.0, 97.0, 96.0, 94.0, 93.0])
+    ctrl = DQNWithFallback(dqn=dqn, stall_decisions=3, stall_progress=5.0)
+    ctrl.reset(spec.scene.world, sim, seed=2)
+    centre = spec.initial.sheep_pos[0].mean(axis=0)
+    obs = _obs(spec, _flock(centre, 5.0), centre + [0.0, -20.0])  # compact: no limit crossed
+    modes = []
+    for _ in range(9):
+        ctrl.act(obs)
+        modes.append(ctrl.mode)
+    assert modes == ["dqn"] * 5 + ["fallback"] * 2 + ["dqn"] * 2
+    assert ctrl.mode_counts["stall"] == 2 and ctrl.mode_counts["limit"] == 0
+    # With the watchdog off the same run never hands over.
+    quiet = DQNWithFallback(dqn=RecordingDQN([120.0, 110.0, 100.0, 99.0]), stall_decisions=0)
+    quiet.reset(spec.scene.world, sim, seed=2)
+    for _ in range(20):
+        quiet.act(obs)
+    assert quiet.fallback_decisions == 0
 
 
 def test_a_broken_observation_gets_zero_force(scene, caplog):
@@ -104,8 +132,18 @@ def test_a_broken_observation_gets_zero_force(scene, caplog):
     assert dqn.frames == 0
 
 
+def test_the_shipped_yaml_is_the_defaults():
+    from pathlib import Path
+
+    from herd_baselines.params import load_params
+
+    path = Path(__file__).resolve().parents[1] / "config" / "fallback.yaml"
+    assert load_params(FallbackParams, path) == FallbackParams()
+
+
 @pytest.mark.parametrize("bad", [dict(exit_radius=31.0), dict(exit_distance=61.0), dict(enter_radius=float("nan")),
-                                 dict(enter_distance=-1.0), dict(rule="dqn"), dict(rule="")])
+                                 dict(enter_distance=-1.0), dict(rule="dqn"), dict(rule=""),
+                                 dict(stall_decisions=-1), dict(stall_decisions=2.5), dict(stall_progress=0.0)])
 def test_bad_parameters_are_refused(bad):
     with pytest.raises(ValueError):
         FallbackParams(**bad)
@@ -127,4 +165,5 @@ def test_the_cli_runs_it_with_the_model_and_records_its_parameters(tmp_path):
     rows = list(csv.DictReader(open(out / "episodes.csv")))
     assert [(r["controller"], r["steps"]) for r in rows] == [("dqn", "20"), ("dqn-fallback", "20")]
     used = json.loads((out / "summary.json").read_text())["controller_params"]["dqn-fallback"]
-    assert used["rule"] == "simple" and used["enter_radius"] == 30.0 and used["model"].endswith("m.pt")
+    assert used["rule"] == "simple" and used["enter_radius"] == 30.0 and used["stall_decisions"] == 50
+    assert used["model"].endswith("m.pt")

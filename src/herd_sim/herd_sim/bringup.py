@@ -134,6 +134,8 @@ def run(args) -> int:
     controller_params = {"use_sim_time": False}
     if args.controller == "dqn" and args.model:
         controller_params["model"] = str(Path(args.model).resolve())
+    if args.controller == "dqn" and args.fallback:
+        controller_params["fallback"] = args.fallback
     argv_ctl = [executable(pkg, exe)] + ros_args(controller_params)
     stack = Stack(out, env)
     rclpy.init(domain_id=domain)
@@ -247,6 +249,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
     ap.add_argument("--controller", choices=sorted(CONTROLLERS), default="dqn")
     ap.add_argument("--model", default=None, help="dqn: model file (default: the policy node's shipped model)")
+    ap.add_argument("--fallback", default="", metavar="RULE",
+                    help="dqn: a rule (e.g. simple) that takes over past a termination limit (default: none)")
     ap.add_argument("--scenario", default="filter-1")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episodes", type=int, default=1)
@@ -263,6 +267,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
+    if args.fallback and args.controller != "dqn":
+        ap.error("--fallback applies to the dqn controller only")
     try:
         return run(args)
     except BringupError as err:

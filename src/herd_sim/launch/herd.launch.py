@@ -4,8 +4,9 @@ Not testable in this workspace (``launch`` is not installable from the PyPI whee
 ``ros2 run herd_sim bringup`` starts the same processes and is what the tests exercise.
 
 Arguments: controller (dqn | simple | complex | strombom), scenario, seed, episodes, mode
-(lockstep | realtime), model (dqn model file, '' = shipped), record ('' = off, else an .mcap
-path), planner (true | false).
+(lockstep | realtime), model (dqn model file, '' = shipped), fallback (dqn: a rule that takes
+over past a termination limit, '' = none), record ('' = off, else an .mcap path), planner
+(true | false).
 """
 
 from launch import LaunchDescription
@@ -35,7 +36,7 @@ def _nodes(context):
                                       output="screen"))
     if get("planner").lower() == "true":
         actions.append(Node(package="herd_planner", executable="planner", namespace="herd", output="screen"))
-    params = {"model": get("model")} if controller == "dqn" else {}
+    params = {"model": get("model"), "fallback": get("fallback")} if controller == "dqn" else {}
     actions.append(Node(package=pkg, executable=exe, namespace="herd", output="screen", parameters=[params]))
     sim = Node(package="herd_sim", executable="simulator", namespace="herd", output="screen", parameters=[{
         "scenario": get("scenario"), "seed": int(get("seed")), "episodes": int(get("episodes")),
@@ -48,5 +49,5 @@ def _nodes(context):
 
 def generate_launch_description():
     args = [("controller", "dqn"), ("scenario", "filter-1"), ("seed", "0"), ("episodes", "1"),
-            ("mode", "lockstep"), ("model", ""), ("record", ""), ("planner", "false")]
+            ("mode", "lockstep"), ("model", ""), ("fallback", ""), ("record", ""), ("planner", "false")]
     return LaunchDescription([DeclareLaunchArgument(n, default_value=v) for n, v in args] + [OpaqueFunction(function=_nodes)])
