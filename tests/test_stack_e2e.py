@@ -71,13 +71,23 @@ def test_the_dqn_node_with_a_rule_fallback_matches_the_in_process_one(tmp_path, 
     from herd_policy.controller import DQNController
     from herd_policy.fallback import DQNWithFallback
 
+    bag = tmp_path / "run.mcap"
     proc, summary, _ = bringup(tmp_path, "--controller", "dqn", "--model", str(tiny_model), "--fallback", "simple",
-                               "--scenario", "open", "--seed", "2", "--max-steps", "300")
+                               "--scenario", "open", "--seed", "2", "--max-steps", "300", "--record", str(bag))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (ep,) = summary["episodes"]
     made = []
     (ref,) = in_process(lambda: made.append(DQNWithFallback(model=str(tiny_model))) or made[-1], "open", [2], 300)
     assert made[0].fallback_decisions > 0  # the untrained DQN leaves the flock: the rule acted
+    # The node says who made each decision; the bag's last word is the in-process count.
+    from herd_sim.bag.reader import iter_messages
+    from herd_sim.messages import status_values
+
+    modes = [(msg.message, status_values(msg)) for _, msg, _, _ in iter_messages(bag, ["/herd/policy/mode"])]
+    assert modes and {mo for mo, _ in modes} <= {"dqn", "fallback"}
+    assert int(modes[-1][1]["fallback_decisions"]) == made[0].fallback_decisions
+    # (the node may also answer the episode's final state, a decision the simulator never applies)
+    assert int(modes[-1][1]["dqn_decisions"]) - made[0].mode_counts["dqn"] in (0, 1)
     (alone,) = in_process(lambda: DQNController(str(tiny_model)), "open", [2], 300)
     assert alone.shepherd_path_m != pytest.approx(ref.shepherd_path_m, abs=1e-6)
     assert ep["status"] == ref.status

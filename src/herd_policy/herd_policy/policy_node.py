@@ -11,7 +11,10 @@ Parameters (read-only): ``model`` (model file; empty = the shipped
 takes over from a crossed termination limit until the flock is back inside the penalty
 thresholds or on a stall in geodesic progress: :class:`herd_policy.fallback.DQNWithFallback`;
 default '' = the DQN alone), ``fallback_params`` (its YAML; '' = the shipped
-``share/herd_policy/config/fallback.yaml``),
+``share/herd_policy/config/fallback.yaml``; with a fallback the node also publishes who made
+each decision on ``policy/mode``, diagnostic_msgs/DiagnosticStatus: message "dqn" or "fallback",
+values ``stamp_ns`` (the state answered), ``reason`` ("limit" | "stall" | ""), and the episode's
+``dqn_decisions`` and ``fallback_decisions`` so far),
 and those of the shell (``sim_config``, ``seed``, ``velocity_source``). A missing or corrupt
 model stops the node at start-up with a message naming the file.
 """
@@ -23,6 +26,7 @@ from pathlib import Path
 
 import torch
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from sensor_msgs.msg import Image
 
 from herd_baselines.controller_node import ControllerNode, run
@@ -70,6 +74,7 @@ class PolicyNode(ControllerNode):
                 Path(get_package_share_directory("herd_policy")) / "config" / "fallback.yaml")
             # ValueError (the node stops, saying why) for a bad file or an unknown rule.
             ctrl = DQNWithFallback(load_params(FallbackParams, path), dqn=ctrl, rule=rule)
+            self.pub_mode = self.create_publisher(DiagnosticStatus, "policy/mode", 10)
         self.pub_view = self.create_publisher(Image, "local_view", 10)
         return ctrl, f"{model}, fallback {rule}" if rule else model
 
@@ -83,6 +88,13 @@ class PolicyNode(ControllerNode):
             msg.header.stamp.sec, msg.header.stamp.nanosec = ns // 1_000_000_000, ns % 1_000_000_000
             msg.header.frame_id = "shepherd"
             self.pub_view.publish(msg)
+        ctrl = self.shell.controller
+        if decision is not None and isinstance(ctrl, DQNWithFallback):
+            self.pub_mode.publish(DiagnosticStatus(name="herd/policy/mode", message=ctrl.mode, hardware_id="herd_policy",
+                                                   values=[KeyValue(key=k, value=str(v)) for k, v in (
+                                                       ("stamp_ns", decision.stamp_ns), ("reason", ctrl.reason),
+                                                       ("dqn_decisions", ctrl.mode_counts["dqn"]),
+                                                       ("fallback_decisions", ctrl.fallback_decisions))]))
 
 
 def main(args=None) -> None:
