@@ -22,6 +22,7 @@ Parameters: :class:`FallbackParams`, shipped as ``share/herd_policy/config/fallb
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import Counter
 from dataclasses import dataclass
@@ -83,7 +84,11 @@ class DQNWithFallback:
         from herd_baselines.registry import make_controller  # the rules live in herd_baselines
 
         base = params or FallbackParams()
-        self.params = FallbackParams(**{**base.__dict__, **overrides}) if overrides else base
+        unknown = set(overrides) - {f.name for f in dataclasses.fields(FallbackParams)}
+        if unknown:
+            raise ValueError(f"unknown fallback parameter(s) {sorted(unknown)}; "
+                             f"known: {[f.name for f in dataclasses.fields(FallbackParams)]}")
+        self.params = dataclasses.replace(base, **overrides) if overrides else base
         self.dqn = dqn if dqn is not None else DQNController(model=model, epsilon=epsilon)
         self.rule = make_controller(self.params.rule)
         self._clear()

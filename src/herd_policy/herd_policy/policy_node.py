@@ -25,8 +25,8 @@ import sys
 from pathlib import Path
 
 import torch
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from sensor_msgs.msg import Image
 
 from herd_baselines.controller_node import ControllerNode, run

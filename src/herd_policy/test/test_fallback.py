@@ -149,9 +149,11 @@ def test_bad_parameters_are_refused(bad):
         FallbackParams(**bad)
 
 
-def test_an_unknown_rule_is_refused():
+def test_an_unknown_rule_or_parameter_is_refused():
     with pytest.raises(ValueError, match="unknown controller"):
         DQNWithFallback(dqn=RecordingDQN(), rule="no_such_rule")
+    with pytest.raises(ValueError, match="unknown fallback parameter.*stall_steps"):
+        DQNWithFallback(dqn=RecordingDQN(), stall_steps=10)
 
 
 def test_the_cli_runs_it_with_the_model_and_records_its_parameters(tmp_path):
