@@ -135,6 +135,8 @@ class DaggerConfig:
         for key, unused in (("augment", False), ("expert_params", {}), ("min_waypoint_distance", 0.0)):  # added after the first run:
             if d[key] == unused:  # absent from the hash when unused, so that run stays resumable
                 d.pop(key)
+        if self.sim.episode.violation_patience == 0:  # added later too
+            d["sim"]["episode"].pop("violation_patience")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

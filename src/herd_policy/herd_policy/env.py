@@ -7,7 +7,8 @@ Spec (one environment; :class:`HerdVecEnv` runs B of them in one batched simulat
   Gaussian angle noise (``herd_policy.actions``), held for ``frame_skip`` simulation steps;
 - reward: Algorithm 1 of the paper (projection reward toward the sub-goal + geodesic path reward)
   plus violation penalties and the goal reward (``herd_policy.reward``);
-- terminated: all sheep in the goal, or a violation (training runs with ``violations`` on);
+- terminated: all sheep in the goal, or a violation (training runs with ``violations`` on; with
+  ``violation_patience`` a crossed limit costs the per-threshold penalties until the episode ends);
   truncated: the episode's step limit.
 Episodes are drawn from ``scenarios`` in turn (filter-0, filter-1, ... alternate start and goal),
 with seeds from the environment's seed stream, and reset automatically (the returned
@@ -180,6 +181,14 @@ class HerdVecEnv:
         dr = decision_reward(move, s.sheep_pos, s.shepherd_pos, self.sim.goal, self.sim.goal_radius, self.reward_params)
         reward = np.asarray(dr.reward, dtype=np.float64)
         status = self.sim.status
+        if self.sim_cfg.episode.violation_patience:
+            # Past a limit but within the patience the episode goes on: the per-threshold
+            # penalties, not the termination penalty (which, repeated every decision, swamped
+            # the TD targets in the regimes without termination: docs/results/dqn_filter_dqfd.md).
+            v = dr.violation
+            pending = v.terminate & (status != "violation")
+            penalties = self.reward_params.violation_penalty * (v.radius_over.astype(np.float64) + v.distance_over)
+            reward = np.where(pending, reward - v.reward + penalties, reward)
         terminated = np.isin(status, ("success", "violation"))
         truncated = status == "timeout"
         self.returns += reward

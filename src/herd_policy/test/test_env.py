@@ -41,6 +41,32 @@ def test_finished_environments_reset_and_report_their_episode():
     assert env.episode_counter > 3
 
 
+def _away_action(env):
+    """The action pointing the shepherd straight away from the flock centre."""
+    s = env.sim.state
+    away = s.shepherd_pos[0] - s.sheep_pos[0].mean(axis=0)
+    return np.array([int(round(np.degrees(np.arctan2(away[1], away[0])) / 45.0)) % 8])
+
+
+def test_violation_patience_charges_the_penalties_then_the_termination_once():
+    sim = SimConfig().replace(episode={"violations": True, "max_steps": 2000, "violation_patience": 50})
+    env = HerdVecEnv(1, sim, EnvConfig(scenarios=("filter-0",)), seed=3)
+    past, final = [], None
+    for _ in range(300):
+        _, reward, term, _, infos = env.step(_away_action(env))
+        if infos[0]:
+            final = (infos[0]["episode"]["status"], float(reward[0]))
+            break
+        if env.sim.violating_steps[0] > 0:
+            past.append(float(reward[0]))
+    assert final is not None and final[0] == "violation"
+    # 50 steps past a limit = 10 decisions that still run: per-threshold penalties (-10 or -20,
+    # plus a moving reward of at most ~12 in size), never the -50 termination penalty ...
+    assert len(past) >= 9 and all(-45.0 < r < 0.0 for r in past), past
+    # ... which the decision that ends the episode gets.
+    assert final[1] < -35.0, final
+
+
 def test_bad_actions_are_refused():
     env = HerdVecEnv(1, SIM, seed=0)
     with pytest.raises(ValueError, match="actions"):

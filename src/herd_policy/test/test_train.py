@@ -170,6 +170,12 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert dataclasses.replace(free, regime=w1.regime, init_model=w1.init_model,
                                sim=free.sim.replace(episode={"violations": True}),
                                env=dataclasses.replace(free.env, reward=w1.env.reward), epsilon=w1.epsilon) == w1
+    # ... and the patience check differs from the free one only in ending episodes on violations
+    # that last over 100 steps, with the termination penalty back at w1's -50.
+    patience = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-patience.yaml"))
+    assert patience.sim.episode.violations and patience.sim.episode.violation_patience == 100
+    assert patience.env.reward == w1.env.reward and patience.init_model == free.init_model
+    assert dataclasses.replace(patience, regime=free.regime, sim=free.sim, env=free.env) == free
     with pytest.raises(ValueError, match="no_such_gain"):
         config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
     bad = tmp_path / "bad.yaml"

@@ -32,6 +32,7 @@ episode:
   flock_radius_limit: 30.0
   shepherd_distance_penalty: 50.0
   shepherd_distance_limit: 60.0
+  violation_patience: 0     # steps a crossed limit may last before a violation ends the episode
 randomization:       # clipped Gaussians per episode; null keeps the sheep value
   separation: null
   alignment: null

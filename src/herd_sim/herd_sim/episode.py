@@ -9,7 +9,7 @@ freezes each environment when it terminates:
 - ``timeout``: ``episode.max_steps`` steps elapsed;
 - ``violation``: only with ``episode.violations``: flock radius (max sheep distance to the sheep
   centre) above ``flock_radius_limit`` or shepherd farther than ``shepherd_distance_limit`` from
-  the sheep centre;
+  the sheep centre, for more than ``violation_patience`` consecutive steps (0: the first one);
 - ``controller_lost``: set from outside (``abort``) when the controller stopped answering.
 
 Metrics: completion time in steps; shepherd and flock-centre path lengths in metres, measured
@@ -147,6 +147,7 @@ class HerdSim:
         self.steps = np.zeros(b, dtype=np.int64)
         self.status = np.array(["running"] * b, dtype=object)
         self.rejected = np.zeros(b, dtype=np.int64)
+        self.violating_steps = np.zeros(b, dtype=np.int64)  # consecutive steps past a limit
         self.shepherd_path = np.zeros(b)
         self.flock_path = np.zeros(b)
         self._last_shepherd = self.state.shepherd_pos.copy()
@@ -173,7 +174,9 @@ class HerdSim:
             centre = flock_centre(self.state.sheep_pos)
             far = np.linalg.norm(self.state.shepherd_pos - centre, axis=-1) > self.cfg.episode.shepherd_distance_limit
             spread = flock_radius(self.state.sheep_pos) > self.cfg.episode.flock_radius_limit
-            violated = running & (far | spread)
+            over = running & (far | spread)
+            self.violating_steps = np.where(running, np.where(over, self.violating_steps + 1, 0), self.violating_steps)
+            violated = over & (self.violating_steps > self.cfg.episode.violation_patience)
             self.status[violated] = "violation"
             running &= ~violated
         timeout = running & (self.steps >= self.cfg.episode.max_steps)
@@ -239,6 +242,7 @@ class HerdSim:
         self.steps[i] = 0
         self.status[i] = "running"
         self.rejected[i] = 0
+        self.violating_steps[i] = 0
         self.shepherd_path[i] = 0.0
         self.flock_path[i] = 0.0
         self._last_shepherd[i] = self.state.shepherd_pos[i]

@@ -158,8 +158,14 @@ class EpisodeParams:
     """px: flock radius above which the episode ends as a violation (when violations is on)."""
     shepherd_distance_penalty: float = 50.0
     shepherd_distance_limit: float = 60.0
+    violation_patience: int = 0
+    """Steps a crossed limit may last before the episode ends as a violation (0: at once, the
+    paper's rule); a step back within both limits restarts the count."""
 
     def __post_init__(self) -> None:
+        if (isinstance(self.violation_patience, bool) or not isinstance(self.violation_patience, int)
+                or self.violation_patience < 0):
+            raise ValueError(f"episode.violation_patience must be an integer >= 0, got {self.violation_patience!r}")
         if not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ValueError(f"episode.max_steps must be a positive integer, got {self.max_steps!r}")
         if not isinstance(self.frame_skip, int) or not 1 <= self.frame_skip <= 100:

@@ -79,6 +79,42 @@ def test_violation_rule_ends_the_episode_only_when_enabled():
         assert sim.result(0).status == expected
 
 
+def _run_away(cfg):
+    """Steps until the episode ends when the shepherd runs from the flock; (status, steps, first step past a limit)."""
+    sim = HerdSim([make_episode("open", 1, cfg)], cfg)
+    first = None
+    while not sim.done.all():
+        away = sim.state.shepherd_pos[0] - sim.state.sheep_pos[0].mean(0)
+        sim.step((15.0 * away / np.linalg.norm(away))[None])
+        if first is None and sim.violating_steps[0] > 0:
+            first = int(sim.steps[0]) - int(sim.violating_steps[0]) + 1
+    return sim.result(0).status, sim.result(0).steps, first
+
+
+def test_violation_patience_lets_a_crossed_limit_last_that_many_steps():
+    status0, steps0, first0 = _run_away(SimConfig().replace(episode={"violations": True, "max_steps": 400}))
+    assert status0 == "violation" and steps0 == first0  # patience 0: the first step past the limit ends it
+    status, steps, first = _run_away(SimConfig().replace(episode={"violations": True, "max_steps": 400,
+                                                                  "violation_patience": 12}))
+    assert (status, first) == ("violation", first0)
+    assert steps == first0 + 12  # the 13th consecutive step past the limit ends it
+    with pytest.raises(ValueError, match="violation_patience"):
+        SimConfig().replace(episode={"violation_patience": -1})
+
+
+def test_a_step_back_within_the_limits_restarts_the_patience():
+    cfg = SimConfig().replace(episode={"violations": True, "max_steps": 400, "violation_patience": 1000})
+    sim = HerdSim([make_episode("open", 1, cfg)], cfg)
+    while sim.violating_steps[0] == 0:
+        away = sim.state.shepherd_pos[0] - sim.state.sheep_pos[0].mean(0)
+        sim.step((15.0 * away / np.linalg.norm(away))[None])
+    assert sim.status[0] == "running"
+    sim.state.shepherd_pos[0] = sim.state.sheep_pos[0].mean(0) + [0.0, 20.0]  # back beside the flock
+    sim.state.shepherd_vel[0] = 0.0
+    sim.step(np.zeros((1, 2)))
+    assert sim.violating_steps[0] == 0 and sim.status[0] == "running"
+
+
 def test_non_finite_forces_are_counted_and_replaced_by_zero():
     cfg = SimConfig().replace(episode={"max_steps": 50})
     sim = HerdSim([make_episode("open", 1, cfg)] * 2, cfg)
