@@ -30,7 +30,7 @@ from herd_planner.params import PlannerParams
 from herd_planner.roadmap import FreeSpace
 from herd_policy.actions import N_ACTIONS, ActionParams, action_to_force
 from herd_policy.render import FRAME, FrameStack, StaticLayer, render_batch
-from herd_policy.reward import RewardParams, decision_reward, moving_reward
+from herd_policy.reward import RewardParams, decision_reward, moving_reward, threshold_penalties
 from herd_sim.episode import HerdSim, flock_centre, make_episode
 from herd_sim.params import SimConfig
 
@@ -187,7 +187,7 @@ class HerdVecEnv:
             # the TD targets in the regimes without termination: docs/results/dqn_filter_dqfd.md).
             v = dr.violation
             pending = v.terminate & (status != "violation")
-            penalties = self.reward_params.violation_penalty * (v.radius_over.astype(np.float64) + v.distance_over)
+            penalties = threshold_penalties(v.radius_over, v.distance_over, self.reward_params)
             reward = np.where(pending, reward - v.reward + penalties, reward)
         terminated = np.isin(status, ("success", "violation"))
         truncated = status == "timeout"

@@ -198,9 +198,13 @@ def violation(flock_radius, shepherd_distance, params: RewardParams = RewardPara
     radius_over = radius > params.flock_radius_penalty
     distance_over = dist > params.shepherd_distance_penalty
     terminate = (radius > params.flock_radius_limit) | (dist > params.shepherd_distance_limit)
-    penalties = params.violation_penalty * (radius_over.astype(np.float64) + distance_over)
-    reward = np.where(terminate, params.termination_penalty, penalties)
+    reward = np.where(terminate, params.termination_penalty, threshold_penalties(radius_over, distance_over, params))
     return Violation(reward, terminate, radius_over, distance_over)
+
+
+def threshold_penalties(radius_over, distance_over, params: RewardParams = RewardParams()) -> np.ndarray:
+    """``violation_penalty`` per exceeded penalty threshold, ``(B,)`` (no termination penalty)."""
+    return params.violation_penalty * (np.asarray(radius_over, dtype=np.float64) + np.asarray(distance_over))
 
 
 def flock_violation(sheep_pos, shepherd_pos, params: RewardParams = RewardParams()) -> Violation:
