@@ -15,7 +15,12 @@ DQfD bootstraps the same Q-network from an expert's decisions and keeps learning
    ``batch_fraction`` demonstrations with its own experience; the supervised loss applies to
    the demonstration rows and, with ``label_agent`` (DAgger, Ross et al. 2011), to the
    learner's own transitions too, each labelled with the action the expert would have taken
-   in the state the learner visited (the expert is run alongside, on the same observations).
+   in the state the learner visited (the expert is run alongside, on the same observations);
+4. interventions (``intervene``): where a :class:`~herd_policy.handover.Handover` says the DQN
+   is out of its depth (a crossed termination limit, a stall), the expert acts instead and its
+   transitions are stored labelled with its action, so that the replay holds recoveries from the
+   learner's own failures, acted well (learning from interventions; the hybrid of
+   ``herd_policy.fallback`` at training time). :func:`intervening` computes the mask.
 
 :class:`DemoConfig` holds every setting (``expert: null`` = plain double DQN, the paper's method).
 """
@@ -28,8 +33,10 @@ from typing import NamedTuple
 import numpy as np
 
 from herd_policy.expert import SnappedRule, nearest_action
+from herd_policy.handover import FallbackParams, Handover
 from herd_policy.replay import PrioritizedReplay, ReplayBatch
 from herd_sim.control import observe
+from herd_sim.episode import flock_centre, flock_radius
 
 
 @dataclass(frozen=True)
@@ -51,6 +58,12 @@ class DemoConfig:
     remedy for the compounding errors of imitating from the expert's states only."""
     seed_offset: int = 104_729
     """Demonstration episodes use seed stream ``seed + seed_offset`` (apart from training's)."""
+    intervene: bool = False
+    """While the learner acts, the expert takes the decision where a Handover says so (its
+    transitions labelled); the episodes' violation patience should leave it time to recover."""
+    intervene_params: dict = field(default_factory=dict)
+    """Hand-over thresholds (``herd_policy.handover.FallbackParams`` fields but ``rule``, which is
+    ``expert``); defaults: ``share/herd_policy/config/fallback.yaml``'s."""
 
     def __post_init__(self) -> None:
         if self.expert is not None and not isinstance(self.expert, str):
@@ -68,6 +81,15 @@ class DemoConfig:
                 make_controller(self.expert, **self.expert_params)
             except (KeyError, TypeError, ValueError) as err:
                 raise ValueError(f"demos.expert {self.expert!r} with {self.expert_params}: {err}") from err
+        if not isinstance(self.intervene, bool):
+            raise ValueError(f"demos.intervene must be true or false, got {self.intervene!r}")
+        if not isinstance(self.intervene_params, dict) or "rule" in self.intervene_params:
+            raise ValueError("demos.intervene_params must be a mapping of hand-over thresholds without 'rule' "
+                             f"(the expert intervenes), got {self.intervene_params!r}")
+        if self.intervene and self.expert is None:
+            raise ValueError("demos.intervene needs demos.expert (the rule that intervenes)")
+        if self.intervene:
+            self.handover_params()
         if self.expert is not None and self.decisions < 1:
             raise ValueError("demos.decisions must be >= 1 when an expert is set")
         if not 0.0 <= self.batch_fraction < 1.0:
@@ -76,6 +98,13 @@ class DemoConfig:
     @property
     def enabled(self) -> bool:
         return self.expert is not None
+
+    def handover_params(self) -> FallbackParams:
+        """The hand-over thresholds of ``intervene`` (ValueError naming a bad one)."""
+        try:
+            return FallbackParams(rule=self.expert, **self.intervene_params)
+        except TypeError as err:
+            raise ValueError(f"demos.intervene_params: {err}") from err
 
 
 class ExpertLabeller:
@@ -140,6 +169,17 @@ def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, l
     return statuses
 
 
+def intervening(env, handovers: list[Handover]) -> np.ndarray:
+    """Boolean ``(B,)``: where the expert acts this decision, after updating each environment's
+    Handover with its current flock radius, shepherd distance and geodesic distance (``env`` a
+    HerdVecEnv; reset ``handovers[i]`` when episode i begins)."""
+    s = env.sim.state
+    radius = flock_radius(s.sheep_pos)
+    distance = np.linalg.norm(s.shepherd_pos - flock_centre(s.sheep_pos), axis=-1)
+    return np.array([h.update(float(radius[i]), float(distance[i]), float(env.geo[i])) == "fallback"
+                     for i, h in enumerate(handovers)])
+
+
 class MixedBatch(NamedTuple):
     """A learner batch of agent and demonstration transitions (numpy).
 
@@ -186,4 +226,4 @@ def expert_agreement(q_values: np.ndarray, expert_actions: np.ndarray) -> float:
     return float(np.mean(np.argmax(q_values, axis=1) == np.asarray(expert_actions)))
 
 
-__all__ = ["DemoConfig", "ExpertLabeller", "collect_demos", "MixedBatch", "mix", "expert_agreement", "nearest_action"]
+__all__ = ["DemoConfig", "ExpertLabeller", "collect_demos", "intervening", "MixedBatch", "mix", "expert_agreement", "nearest_action"]

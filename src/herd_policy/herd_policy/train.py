@@ -33,9 +33,10 @@ import torch
 import yaml
 
 from herd_policy.controller import DQNController
-from herd_policy.demos import ExpertLabeller, collect_demos, expert_agreement, mix
+from herd_policy.demos import ExpertLabeller, collect_demos, expert_agreement, intervening, mix
 from herd_policy.dqn import Learner
 from herd_policy.env import HerdVecEnv
+from herd_policy.handover import Handover
 from herd_policy.model import ModelError, load_model, resolve_model_path, save_model
 from herd_policy.network import QNetwork
 from herd_policy.replay import PrioritizedReplay
@@ -230,7 +231,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                  ("max_steps", cfg.sim.episode.max_steps), ("sheep", cfg.sim.n_sheep),
                  ("demonstrations", f"{cfg.demos.decisions:,} of {cfg.demos.expert} {cfg.demos.expert_params or ''}, "
                                     f"{cfg.demos.pretrain_updates:,} pre-training updates, "
-                                    f"{cfg.demos.batch_fraction:.0%} of batches" if cfg.demos.enabled else "none")]:
+                                    f"{cfg.demos.batch_fraction:.0%} of batches" if cfg.demos.enabled else "none"),
+                 ("interventions", f"{cfg.demos.expert} where {cfg.demos.handover_params()}" if cfg.demos.intervene else "none")]:
         log(f"  {k:>18}: {v}")
 
     stop = {"flag": False}
@@ -303,7 +305,10 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         if train_csv.tell() == 0:
             train_log.writerow(["decisions", "episode", "scenario", "seed", "status", "steps", "return", "epsilon"])
         n_demo = int(round(cfg.batch_size * cfg.demos.batch_fraction)) if cfg.demos.enabled else 0
-        labeller = ExpertLabeller(env, cfg.demos.expert, **cfg.demos.expert_params) if cfg.demos.enabled and cfg.demos.label_agent else None
+        labelling = cfg.demos.enabled and (cfg.demos.label_agent or cfg.demos.intervene)
+        labeller = ExpertLabeller(env, cfg.demos.expert, **cfg.demos.expert_params) if labelling else None
+        handovers = [Handover(cfg.demos.handover_params()) for _ in range(cfg.n_envs)] if cfg.demos.intervene else None
+        intervened = [0, 0]  # (expert decisions, all decisions) since the last print
         obs = env.observation()
         t_loop = time.monotonic()
         last_print = t_loop
@@ -316,6 +321,14 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
             actions = learner.act(obs, eps, act_rng)
             te = time.perf_counter()
             labels = labeller.labels() if labeller is not None else None
+            if handovers is not None:
+                expert_acts = intervening(env, handovers)
+                actions = np.where(expert_acts, labels, actions)
+                if not cfg.demos.label_agent:
+                    labels = np.where(expert_acts, labels, -1)  # the supervised loss on its own decisions only
+                intervened[0] += int(expert_acts.sum())
+                intervened[1] += cfg.n_envs
+                counters["intervened"] = counters.get("intervened", 0) + int(expert_acts.sum())
             next_obs, reward, terminated, truncated, infos = env.step(actions)
             timing["env"] += time.perf_counter() - te
             stored_next = next_obs.copy()
@@ -329,6 +342,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                                         ep["status"], ep["steps"], f"{ep['return']:.3f}", f"{eps:.4f}"])
                     if labeller is not None:
                         labeller.start(i)
+                    if handovers is not None:
+                        handovers[i].reset()
             replay.add(obs, actions, reward, stored_next, terminated, truncated, env_ids=np.arange(cfg.n_envs),
                        labels=labels)
             obs = next_obs
@@ -354,8 +369,10 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                     f"{rate:.0f} decisions/s  env {timing['env'] / (now - t_loop):.0%} learn "
                     f"{timing['learn'] / (now - t_loop):.0%}"
                     + (f"  loss {np.mean([v[0] for v in losses]):.3f}" if losses else "")
-                    + (f" (supervised {np.mean([v[1] for v in losses]):.3f})" if losses and cfg.demos.enabled else ""))
+                    + (f" (supervised {np.mean([v[1] for v in losses]):.3f})" if losses and cfg.demos.enabled else "")
+                    + (f"  expert acts {intervened[0] / max(1, intervened[1]):.0%}" if handovers is not None else ""))
                 losses.clear()
+                intervened[:] = [0, 0]
                 last_print = now
                 train_csv.flush()
             if cfg.eval_every and counters["decisions"] >= counters["next_eval"]:

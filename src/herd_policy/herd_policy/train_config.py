@@ -109,6 +109,9 @@ class TrainConfig:
             d["replay"].pop("n_step")
         if not self.demos.expert_params:
             d["demos"].pop("expert_params")
+        if not self.demos.intervene and not self.demos.intervene_params:
+            d["demos"].pop("intervene")
+            d["demos"].pop("intervene_params")
         if self.sim.episode.violation_patience == 0:
             d["sim"]["episode"].pop("violation_patience")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]

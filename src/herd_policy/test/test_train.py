@@ -82,6 +82,31 @@ def test_dqfd_run_collects_pretrains_mixes_and_resumes(tmp_path):
         train(config_from_mapping({**dqfd, "total_decisions": 256}), tmp_path, log=lambda *_: None)
 
 
+def test_an_intervention_run_lets_the_expert_act_where_the_handover_says_and_labels_only_that(tmp_path):
+    import torch
+
+    from herd_policy.replay import PrioritizedReplay
+
+    # stall after 2 decisions without 5 px of progress: in 48 decisions per env the expert acts
+    cfg = config_from_mapping({**TINY, "regime": "smoke-intervene", "total_decisions": 192,
+                               "sim": {"episode": {"max_steps": 150, "violations": True, "violation_patience": 50}},
+                               "demos": {"expert": "simple", "decisions": 32, "pretrain_updates": 2,
+                                         "intervene": True, "intervene_params": {"stall_decisions": 2}}})
+    lines = []
+    run = train(cfg, tmp_path, log=lines.append)
+    counters = torch.load(run / "checkpoint.pt", weights_only=False)["counters"]
+    agent = PrioritizedReplay.load(run / "replay.npz")
+    labelled = agent.label[:agent.added] >= 0
+    assert 0 < counters["intervened"] == labelled.sum() < agent.added  # no DAgger: the expert's rows only
+    assert (agent.action[:agent.added][labelled] == agent.label[:agent.added][labelled]).all()  # it acted
+    assert any("interventions" in line and "stall_decisions=2" in line for line in lines)
+    plain = config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32}})
+    assert plain.hash() == config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32,
+                                                                    "intervene": False}}).hash()
+    assert plain.hash() != config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32,
+                                                                    "intervene": True}}).hash()
+
+
 def test_an_n_step_dqfd_run_links_its_transitions_and_resumes(tmp_path):
     import torch
 
@@ -176,6 +201,14 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert patience.sim.episode.violations and patience.sim.episode.violation_patience == 100
     assert patience.env.reward == w1.env.reward and patience.init_model == free.init_model
     assert dataclasses.replace(patience, regime=free.regime, sim=free.sim, env=free.env) == free
+    # ... and the intervention check is the patience one with the expert acting where the
+    # dqn-fallback hand-over would (its default thresholds), a 500-step patience, and a later start.
+    intervene = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene.yaml"))
+    assert intervene.demos.intervene and not patience.demos.intervene and intervene.demos.intervene_params == {}
+    assert intervene.sim.episode.violation_patience == 500
+    assert intervene.init_model.endswith("w1-patience__seed0/snapshots/model_000325008.pt")
+    assert dataclasses.replace(intervene, regime=patience.regime, init_model=patience.init_model,
+                               sim=patience.sim, demos=patience.demos) == patience
     with pytest.raises(ValueError, match="no_such_gain"):
         config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
     bad = tmp_path / "bad.yaml"

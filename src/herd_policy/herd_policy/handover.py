@@ -1,0 +1,107 @@
+"""When a rule should decide instead of the DQN: the hand-over watchdog of one episode.
+
+The DQN is trained in episodes that a crossed termination limit ends, so it has seen neither a
+split flock nor a left one; and it can dither beside a compact flock without progress. A
+:class:`Handover` watches the flock decision by decision and says who should act:
+
+- **limit**: from the decision a termination limit is crossed (flock radius ``enter_radius``,
+  shepherd distance to the flock centre ``enter_distance``) until both are back within the
+  penalty thresholds (``exit_radius``, ``exit_distance``: a hysteresis, so that the two do not
+  alternate every decision);
+- **stall** (``stall_decisions`` > 0): when the flock centre's geodesic distance to the goal has
+  not fallen ``stall_progress`` px below its best for ``stall_decisions`` DQN decisions, until the
+  rule has brought it ``stall_progress`` px below that best (and the flock is within the exit
+  thresholds).
+
+Used by :class:`herd_policy.fallback.DQNWithFallback` (evaluation, the policy node) and by
+training with interventions (``demos.intervene``: the expert acts where this says "fallback"),
+so both hand over on the same rule. Parameters: :class:`FallbackParams`
+(``share/herd_policy/config/fallback.yaml``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from herd_sim.params import EpisodeParams
+
+_EP = EpisodeParams()
+
+
+@dataclass(frozen=True)
+class FallbackParams:
+    """When the rule takes over and hands back (px, decisions; defaults: herd_sim's violation thresholds)."""
+
+    rule: str = "simple"
+    """Registered rule controller that recovers (``herd_baselines.registry``)."""
+    enter_radius: float = _EP.flock_radius_limit
+    """Flock radius above which the rule takes over, px (30: training's termination limit)."""
+    enter_distance: float = _EP.shepherd_distance_limit
+    """Shepherd distance to the flock centre above which the rule takes over, px (60)."""
+    exit_radius: float = _EP.flock_radius_penalty
+    """The DQN takes over again once the radius is at most this ... px (25) ..."""
+    exit_distance: float = _EP.shepherd_distance_penalty
+    """... and the shepherd distance at most this, px (50)."""
+    stall_decisions: int = 50
+    """DQN decisions without ``stall_progress`` of geodesic progress before the rule takes over
+    (0: never; 50 = 250 steps chosen over 0 and 100 on the validation seeds:
+    docs/results/dqn_filter_fallback.md)."""
+    stall_progress: float = 5.0
+    """px of geodesic progress (flock centre to goal) that counts as progress (1 m)."""
+
+    def __post_init__(self) -> None:
+        for name in ("enter_radius", "enter_distance", "exit_radius", "exit_distance", "stall_progress"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"{name} must be a positive finite number of px, got {v!r}")
+        if self.exit_radius > self.enter_radius or self.exit_distance > self.enter_distance:
+            raise ValueError("the exit thresholds must not exceed the enter thresholds "
+                             f"(radius {self.exit_radius} > {self.enter_radius} or distance "
+                             f"{self.exit_distance} > {self.enter_distance})")
+        if isinstance(self.stall_decisions, bool) or not isinstance(self.stall_decisions, int) or self.stall_decisions < 0:
+            raise ValueError(f"stall_decisions must be an integer >= 0 (0: off), got {self.stall_decisions!r}")
+        if not isinstance(self.rule, str) or not self.rule or self.rule.startswith("dqn"):
+            raise ValueError(f"rule must name a rule controller, got {self.rule!r}")
+
+
+class Handover:
+    """Who acts in one episode, updated once per decision (see the module docstring)."""
+
+    def __init__(self, params: FallbackParams | None = None):
+        self.params = params or FallbackParams()
+        self.reset()
+
+    def reset(self) -> None:
+        """A new episode: the DQN acts."""
+        self.mode = "dqn"
+        self.reason = ""  # why the rule acts: "limit" or "stall"
+        self._best = math.inf  # px: lowest geodesic distance of the current DQN spell
+        self._since_best = 0  # DQN decisions since _best last fell by stall_progress
+        self._stall_best = math.inf  # px: _best when a stall handed over
+
+    def update(self, radius: float, distance: float, geodesic: float) -> str:
+        """Take this decision's flock radius, shepherd distance to the flock centre and geodesic
+        distance of the centre to the goal (px; inf when unknown); return who acts now,
+        "dqn" or "fallback"."""
+        p = self.params
+        if self.mode == "fallback":
+            inside = radius <= p.exit_radius and distance <= p.exit_distance
+            recovered = self.reason == "limit" or geodesic < self._stall_best - p.stall_progress
+            if inside and recovered:
+                self.mode, self.reason = "dqn", ""
+                self._best, self._since_best = geodesic, 0
+            return self.mode
+        if radius > p.enter_radius or distance > p.enter_distance:
+            self.mode, self.reason = "fallback", "limit"
+            return self.mode
+        if not math.isfinite(geodesic):
+            return self.mode  # a centre inside an obstacle: no progress measure this decision
+        if geodesic < self._best - p.stall_progress:
+            self._best, self._since_best = geodesic, 0
+            return self.mode
+        self._since_best += 1
+        if p.stall_decisions and self._since_best >= p.stall_decisions:
+            self.mode, self.reason = "fallback", "stall"
+            self._stall_best = self._best
+        return self.mode
