@@ -6,7 +6,7 @@ driving a :class:`herd_policy.controller.DQNController`, plus the DQN's input fr
 ``local_view`` (sensor_msgs/Image, mono8, 84 x 84, row 0 = the top of the view).
 
 Parameters (read-only): ``model`` (model file; empty = the shipped
-``share/herd_policy/models/filter-dqfd-ensemble.pt``, five snapshots averaged), ``epsilon`` (random-action probability, default 0),
+``share/herd_policy/models/filter-dqfd-patience-ensemble.pt``, five snapshots averaged), ``epsilon`` (random-action probability, default 0),
 ``threads`` (torch threads, default 1), ``fallback`` (a rule controller, e.g. ``simple``, that
 takes over from a crossed termination limit until the flock is back inside the penalty
 thresholds or on a stall in geodesic progress: :class:`herd_policy.fallback.DQNWithFallback`;
@@ -35,7 +35,7 @@ from herd_policy.controller import DQNController
 from herd_policy.fallback import DQNWithFallback, FallbackParams
 from herd_policy.model import ModelError, shipped_model_path
 
-SHIPPED_MODEL = "filter-dqfd-ensemble.pt"
+SHIPPED_MODEL = "filter-dqfd-patience-ensemble.pt"
 register("dqn", "herd_policy.controller:DQNController")
 
 
