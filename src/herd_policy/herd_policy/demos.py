@@ -64,6 +64,10 @@ class DemoConfig:
     intervene_params: dict = field(default_factory=dict)
     """Hand-over thresholds (``herd_policy.handover.FallbackParams`` fields but ``rule``, which is
     ``expert``); defaults: ``share/herd_policy/config/fallback.yaml``'s."""
+    intervention_penalty: float | None = None
+    """With ``intervene``: reward added to the learner's decision after which the expert takes
+    over, and that transition stored as terminal (the learner's run ends there, as a violation
+    ends it without interventions); None = neither (the rescue is then free for the learner)."""
 
     def __post_init__(self) -> None:
         if self.expert is not None and not isinstance(self.expert, str):
@@ -86,6 +90,11 @@ class DemoConfig:
         if not isinstance(self.intervene_params, dict) or "rule" in self.intervene_params:
             raise ValueError("demos.intervene_params must be a mapping of hand-over thresholds without 'rule' "
                              f"(the expert intervenes), got {self.intervene_params!r}")
+        p = self.intervention_penalty
+        if p is not None and (isinstance(p, bool) or not isinstance(p, (int, float)) or not np.isfinite(p)):
+            raise ValueError(f"demos.intervention_penalty must be a finite number or null, got {p!r}")
+        if p is not None and not self.intervene:
+            raise ValueError("demos.intervention_penalty needs demos.intervene")
         if self.intervene and self.expert is None:
             raise ValueError("demos.intervene needs demos.expert (the rule that intervenes)")
         if self.intervene:

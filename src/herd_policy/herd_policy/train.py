@@ -232,7 +232,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                  ("demonstrations", f"{cfg.demos.decisions:,} of {cfg.demos.expert} {cfg.demos.expert_params or ''}, "
                                     f"{cfg.demos.pretrain_updates:,} pre-training updates, "
                                     f"{cfg.demos.batch_fraction:.0%} of batches" if cfg.demos.enabled else "none"),
-                 ("interventions", f"{cfg.demos.expert} where {cfg.demos.handover_params()}" if cfg.demos.intervene else "none")]:
+                 ("interventions", f"{cfg.demos.expert} where {cfg.demos.handover_params()}, penalty "
+                                   f"{cfg.demos.intervention_penalty}" if cfg.demos.intervene else "none")]:
         log(f"  {k:>18}: {v}")
 
     stop = {"flag": False}
@@ -309,6 +310,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         labeller = ExpertLabeller(env, cfg.demos.expert, **cfg.demos.expert_params) if labelling else None
         handovers = [Handover(cfg.demos.handover_params()) for _ in range(cfg.n_envs)] if cfg.demos.intervene else None
         intervened = [0, 0]  # (expert decisions, all decisions) since the last print
+        expert_acts = intervening(env, handovers) if handovers is not None else None  # for the first decision
         obs = env.observation()
         t_loop = time.monotonic()
         last_print = t_loop
@@ -322,7 +324,6 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
             te = time.perf_counter()
             labels = labeller.labels() if labeller is not None else None
             if handovers is not None:
-                expert_acts = intervening(env, handovers)
                 actions = np.where(expert_acts, labels, actions)
                 if not cfg.demos.label_agent:
                     labels = np.where(expert_acts, labels, -1)  # the supervised loss on its own decisions only
@@ -344,7 +345,20 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                         labeller.start(i)
                     if handovers is not None:
                         handovers[i].reset()
-            replay.add(obs, actions, reward, stored_next, terminated, truncated, env_ids=np.arange(cfg.n_envs),
+            stored_terminated = terminated
+            if handovers is not None:
+                # Who acts next (a finished environment's Handover was reset above: its new episode).
+                next_expert = intervening(env, handovers)
+                penalty = cfg.demos.intervention_penalty
+                if penalty is not None:
+                    # The learner's run ends where the expert takes over, as a violation ends it in
+                    # the paper's training: its last transition is terminal and costs the penalty,
+                    # so being rescued is no cheaper than failing; the expert's segment is data.
+                    entering = next_expert & ~expert_acts & ~(terminated | truncated)
+                    reward = np.where(entering, reward + penalty, reward)
+                    stored_terminated = terminated | entering
+                expert_acts = next_expert
+            replay.add(obs, actions, reward, stored_next, stored_terminated, truncated, env_ids=np.arange(cfg.n_envs),
                        labels=labels)
             obs = next_obs
             counters["decisions"] += cfg.n_envs

@@ -112,6 +112,8 @@ class TrainConfig:
         if not self.demos.intervene and not self.demos.intervene_params:
             d["demos"].pop("intervene")
             d["demos"].pop("intervene_params")
+        if self.demos.intervention_penalty is None:
+            d["demos"].pop("intervention_penalty")
         if self.sim.episode.violation_patience == 0:
             d["sim"]["episode"].pop("violation_patience")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]

@@ -100,6 +100,17 @@ def test_an_intervention_run_lets_the_expert_act_where_the_handover_says_and_lab
     assert 0 < counters["intervened"] == labelled.sum() < agent.added  # no DAgger: the expert's rows only
     assert (agent.action[:agent.added][labelled] == agent.label[:agent.added][labelled]).all()  # it acted
     assert any("interventions" in line and "stall_decisions=2" in line for line in lines)
+    # with a penalty, the learner's transition into each hand-over is terminal and pays it
+    pen = {**cfg.to_dict(), "regime": "smoke-intervene-penalty"}
+    pen["demos"] = {**pen["demos"], "intervention_penalty": -1000.0}
+    run = train(config_from_mapping(pen), tmp_path, log=lambda *_: None)
+    agent = PrioritizedReplay.load(run / "replay.npz")
+    n = agent.added
+    entering = agent.terminated[:n] & (agent.reward[:n] < -500)
+    assert entering.any() and (agent.label[:n][entering] < 0).all()  # the learner's own decisions
+    assert config_from_mapping(pen).hash() != cfg.hash()
+    with pytest.raises(ValueError, match="intervention_penalty"):
+        config_from_mapping({**TINY, "demos": {"expert": "simple", "intervention_penalty": -50.0}})
     plain = config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32}})
     assert plain.hash() == config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32,
                                                                     "intervene": False}}).hash()
@@ -209,6 +220,10 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert intervene.init_model.endswith("w1-patience__seed0/snapshots/model_000325008.pt")
     assert dataclasses.replace(intervene, regime=patience.regime, init_model=patience.init_model,
                                sim=patience.sim, demos=patience.demos) == patience
+    penalty = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene-penalty.yaml"))
+    assert penalty.demos.intervention_penalty == -50.0 == penalty.env.reward.termination_penalty
+    assert dataclasses.replace(penalty, regime=intervene.regime,
+                               demos=dataclasses.replace(penalty.demos, intervention_penalty=None)) == intervene
     with pytest.raises(ValueError, match="no_such_gain"):
         config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
     bad = tmp_path / "bad.yaml"
