@@ -36,7 +36,6 @@ from herd_policy.expert import SnappedRule, nearest_action
 from herd_policy.handover import FallbackParams, Handover
 from herd_policy.replay import PrioritizedReplay, ReplayBatch
 from herd_sim.control import observe
-from herd_sim.episode import flock_centre, flock_radius
 
 
 @dataclass(frozen=True)
@@ -180,12 +179,10 @@ def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, l
 
 def intervening(env, handovers: list[Handover]) -> np.ndarray:
     """Boolean ``(B,)``: where the expert acts this decision, after updating each environment's
-    Handover with its current flock radius, shepherd distance and geodesic distance (``env`` a
-    HerdVecEnv; reset ``handovers[i]`` when episode i begins)."""
+    Handover with its current state (``env`` a HerdVecEnv; reset ``handovers[i]`` when episode i
+    begins)."""
     s = env.sim.state
-    radius = flock_radius(s.sheep_pos)
-    distance = np.linalg.norm(s.shepherd_pos - flock_centre(s.sheep_pos), axis=-1)
-    return np.array([h.update(float(radius[i]), float(distance[i]), float(env.geo[i])) == "fallback"
+    return np.array([h.observe(s.sheep_pos[i], s.shepherd_pos[i], float(env.geo[i])) == "fallback"
                      for i, h in enumerate(handovers)])
 
 

@@ -26,7 +26,6 @@ import numpy as np
 
 from herd_policy.controller import DQNController
 from herd_policy.handover import FallbackParams, Handover
-from herd_policy.render import flock_circle
 from herd_sim.control import Observation
 
 __all__ = ["DQNWithFallback", "FallbackParams"]
@@ -88,9 +87,7 @@ class DQNWithFallback:
         if not (np.all(np.isfinite(obs.sheep_pos)) and np.all(np.isfinite(obs.shepherd_pos))) or len(obs.sheep_pos) == 0:
             return self.rule.act(obs)  # the rule's checks answer a broken observation with zero force
         force = self.dqn.act(obs)  # always: keeps the DQN's frame stack current
-        centre, radius = flock_circle(obs.sheep_pos)
-        distance = float(np.hypot(*(np.asarray(obs.shepherd_pos, dtype=np.float64) - centre)))
-        self.handover.update(radius, distance, float(getattr(self.dqn, "last_geodesic", math.inf)))
+        self.handover.observe(obs.sheep_pos, obs.shepherd_pos, float(getattr(self.dqn, "last_geodesic", math.inf)))
         self.mode_counts[self.mode] += 1
         if self.mode == "fallback":
             self.mode_counts[self.reason] += 1

@@ -24,6 +24,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from herd_sim.episode import flock_centre, flock_radius
 from herd_sim.params import EpisodeParams
 
 _EP = EpisodeParams()
@@ -79,6 +82,13 @@ class Handover:
         self._best = math.inf  # px: lowest geodesic distance of the current DQN spell
         self._since_best = 0  # DQN decisions since _best last fell by stall_progress
         self._stall_best = math.inf  # px: _best when a stall handed over
+
+    def observe(self, sheep_pos, shepherd_pos, geodesic: float) -> str:
+        """:meth:`update` from positions: sheep ``(N, 2)`` and shepherd ``(2,)`` px."""
+        sheep_pos = np.asarray(sheep_pos, dtype=np.float64)
+        centre = flock_centre(sheep_pos)
+        distance = float(np.hypot(*(np.asarray(shepherd_pos, dtype=np.float64) - centre)))
+        return self.update(float(flock_radius(sheep_pos)), distance, geodesic)
 
     def update(self, radius: float, distance: float, geodesic: float) -> str:
         """Take this decision's flock radius, shepherd distance to the flock centre and geodesic
