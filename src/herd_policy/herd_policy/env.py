@@ -29,7 +29,7 @@ from herd_planner.geodesic import RELAXED, Planner
 from herd_planner.params import PlannerParams
 from herd_planner.roadmap import FreeSpace
 from herd_policy.actions import N_ACTIONS, ActionParams, action_to_force
-from herd_policy.render import FRAME, FrameStack, StaticLayer, render_batch
+from herd_policy.render import FRAME, SHEEP_MODES, FrameStack, StaticLayer, render_batch
 from herd_policy.reward import RewardParams, decision_reward, moving_reward, threshold_penalties
 from herd_sim.episode import HerdSim, flock_centre, make_episode
 from herd_sim.params import SimConfig
@@ -42,15 +42,16 @@ class EnvConfig:
     scenarios: tuple = ("filter-0", "filter-1")
     """Scenario kinds, used in turn per episode."""
     sheep_mode: str = "circle"
-    """Local-view flock representation: 'circle' or 'pixels'."""
+    """Local-view flock representation: 'circle', 'pixels' or 'circle+pixels' (``herd_policy.render``).
+    The reward is the circle's (Algorithm 1 on the flock centre) in every mode."""
     reward: RewardParams = field(default_factory=RewardParams)
     actions: ActionParams = field(default_factory=ActionParams)
     planner: PlannerParams = field(default_factory=PlannerParams)
     frame_stack: int = 4
 
     def __post_init__(self):
-        if self.sheep_mode not in ("circle", "pixels"):
-            raise ValueError(f"sheep_mode must be 'circle' or 'pixels', got {self.sheep_mode!r}")
+        if self.sheep_mode not in SHEEP_MODES:
+            raise ValueError(f"sheep_mode must be one of {SHEEP_MODES}, got {self.sheep_mode!r}")
         if not self.scenarios:
             raise ValueError("scenarios must name at least one scenario kind")
 

@@ -177,15 +177,24 @@ def _collect(cfg: TrainConfig, log) -> PrioritizedReplay:
     return demos
 
 
+VIEW_EXTENSIONS = {("circle", "circle+pixels")}
+"""(model's sheep_mode, regime's sheep_mode) pairs a fine-tuning run may start from: the
+``circle+pixels`` view is the circle view with the sheep squares added, so a circle model sees
+what it learned from plus the new marks."""
+
+
 def _initialise_from(learner: Learner, cfg: TrainConfig, log) -> None:
     """Fine-tuning: copy ``cfg.init_model``'s weights into the online and target networks; a
-    model of another network or observation is refused (ModelError naming the file)."""
+    model of another network or observation is refused (ModelError naming the file), except a
+    circle model starting a ``circle+pixels`` regime (:data:`VIEW_EXTENSIONS`)."""
     path = resolve_model_path(cfg.init_model)
     net, meta = load_model(path)
     if dict(net.config) != dict(learner.online.config):
         raise ModelError(f"init_model {path}: network {dict(net.config)} differs from the regime's "
                          f"{dict(learner.online.config)}")
-    if meta["env"]["sheep_mode"] != cfg.env.sheep_mode or meta["env"]["frame_stack"] != cfg.env.frame_stack:
+    same_view = meta["env"]["sheep_mode"] == cfg.env.sheep_mode or \
+        (meta["env"]["sheep_mode"], cfg.env.sheep_mode) in VIEW_EXTENSIONS
+    if not same_view or meta["env"]["frame_stack"] != cfg.env.frame_stack:
         raise ModelError(f"init_model {path}: trained on sheep_mode {meta['env']['sheep_mode']!r}, frame stack "
                          f"{meta['env']['frame_stack']}; the regime uses {cfg.env.sheep_mode!r}, {cfg.env.frame_stack}")
     learner.online.load_state_dict(net.state_dict())

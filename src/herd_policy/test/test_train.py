@@ -224,6 +224,10 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     assert penalty.demos.intervention_penalty == -50.0 == penalty.env.reward.termination_penalty
     assert dataclasses.replace(penalty, regime=intervene.regime,
                                demos=dataclasses.replace(penalty.demos, intervention_penalty=None)) == intervene
+    # ... and the dots check is the penalty one seeing each sheep over the circle, nothing else.
+    dots = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene-penalty-dots.yaml"))
+    assert dots.env.sheep_mode == "circle+pixels" and penalty.env.sheep_mode == "circle"
+    assert dataclasses.replace(dots, regime=penalty.regime, env=dataclasses.replace(dots.env, sheep_mode="circle")) == penalty
     with pytest.raises(ValueError, match="no_such_gain"):
         config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
     bad = tmp_path / "bad.yaml"
@@ -266,6 +270,16 @@ def test_a_missing_or_mismatched_init_model_is_refused_naming_the_file(tmp_path)
     pixels = {**TINY, "regime": "px", "env": {"sheep_mode": "pixels"}, "init_model": str(base / "model.pt")}
     with pytest.raises(ModelError, match="model.pt.*sheep_mode"):
         train(config_from_mapping(pixels), tmp_path / "b", log=lambda *_: None)
+    # The one view change allowed: a circle model may start a circle+pixels regime (the circle
+    # stays, the sheep squares are added), and only that way round.
+    dots = {**TINY, "regime": "dots", "total_decisions": 64, "eval_every": 0, "env": {"sheep_mode": "circle+pixels"},
+            "init_model": str(base / "model.pt")}
+    dots_run = train(config_from_mapping(dots), tmp_path / "c", log=lambda *_: None)
+    _, meta = load_model(dots_run / "model.pt")
+    assert meta["env"]["sheep_mode"] == "circle+pixels"
+    back = {**TINY, "regime": "back", "init_model": str(dots_run / "model.pt")}
+    with pytest.raises(ModelError, match="model.pt.*sheep_mode"):
+        train(config_from_mapping(back), tmp_path / "d", log=lambda *_: None)
 
 
 def test_the_shipped_models_regime_still_hashes_as_its_model_file_says():
