@@ -85,6 +85,9 @@ def test_the_dqn_node_with_a_rule_fallback_matches_the_in_process_one(tmp_path, 
 
     modes = [(msg.message, status_values(msg)) for _, msg, _, _ in iter_messages(bag, ["/herd/policy/mode"])]
     assert modes and {mo for mo, _ in modes} <= {"dqn", "fallback"}
+    # The bag holds the node's word from the first decision on: the bring-up started the
+    # simulator only once the recorder had subscribed to policy/mode.
+    assert int(modes[0][1]["dqn_decisions"]) + int(modes[0][1]["fallback_decisions"]) == 1
     assert int(modes[-1][1]["fallback_decisions"]) == made[0].fallback_decisions
     # (the node may also answer the episode's final state, a decision the simulator never applies)
     assert int(modes[-1][1]["dqn_decisions"]) - made[0].mode_counts["dqn"] in (0, 1)

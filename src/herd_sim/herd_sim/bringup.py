@@ -31,6 +31,23 @@ CONTROLLERS = {
 }
 
 
+RECORDER_NODE = "record"
+"""The recorder's node name (``herd_sim.bag.recorder_node``)."""
+
+
+def unrecorded_topics(endpoints: dict[str, tuple[int, set[str]]], namespace: str = "/herd") -> list[str]:
+    """Topics the recorder would take but has not subscribed to yet.
+
+    ``endpoints`` maps each graph topic to (publisher count, names of its subscribing nodes).
+    A topic counts once it has a publisher (the recorder learns a topic's QoS from its
+    publishers, so it cannot subscribe before) and lies in ``namespace``."""
+    from herd_sim.bag.topics import select_topics
+
+    wanted = select_topics([(name, []) for name in endpoints], (), namespace, include_clock=False)
+    return sorted(name for name, _ in wanted
+                  if endpoints[name][0] > 0 and RECORDER_NODE not in endpoints[name][1])
+
+
 class BringupError(RuntimeError):
     """A process could not be started or the run failed (the message says which)."""
 
@@ -107,6 +124,25 @@ def _episode_rows(values_list: list[dict]) -> str:
                      f"{float(v['shepherd_path_m']):>10.1f} {float(v['flock_path_m']):>8.1f} "
                      f"{v.get('missed_decisions', '0'):>6} {v.get('rejected_forces', '0'):>8}")
     return "\n".join(lines)
+
+
+def _wait_until_recorded(node, stack: Stack, timeout_s: float) -> list[str]:
+    """Spin until the controller advertises ``shepherd/force`` (its last publisher) and the
+    recorder has subscribed to every herd topic with a publisher; the topics still missing
+    after ``timeout_s`` (or when a process died) are returned."""
+    import rclpy
+
+    end = time.monotonic() + timeout_s
+    while True:
+        endpoints = {name: (node.count_publishers(name),
+                            {i.node_name for i in node.get_subscriptions_info_by_topic(name)})
+                     for name, _ in node.get_topic_names_and_types()}
+        missing = unrecorded_topics(endpoints)
+        if node.count_publishers("shepherd/force") == 0:
+            missing = missing + ["(the controller's shepherd/force)"]
+        if not missing or time.monotonic() > end or stack.failed():
+            return missing
+        rclpy.spin_once(node, timeout_sec=0.05)
 
 
 def run(args) -> int:
@@ -190,6 +226,15 @@ def run(args) -> int:
         print(f"herd bring-up: {args.controller} on {args.scenario}, {args.episodes} episode(s) from seed {args.seed}, "
               f"{args.mode}, ROS_DOMAIN_ID {domain}" + (f", recording {args.record}" if args.record else ""), flush=True)
         print(_episode_rows([]), flush=True)
+        if args.record:
+            # The simulator starts once the recorder holds sheep/state; the controller's own
+            # topics (policy/mode, local_view, subgoal) the recorder finds by polling the graph,
+            # so a short lockstep episode could end before they are matched. Start it only when
+            # every topic the controller (and planner) publish is being recorded.
+            missing = _wait_until_recorded(node, stack, min(args.timeout, 30.0))
+            if missing and not stack.failed():
+                print(f"warning: starting although the recorder has not subscribed to {', '.join(missing)}",
+                      file=sys.stderr, flush=True)
         sim = stack.start("simulator", argv_sim)
         while sim.poll() is None:
             rclpy.spin_once(node, timeout_sec=0.05)
