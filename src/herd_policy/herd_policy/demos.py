@@ -67,6 +67,10 @@ class DemoConfig:
     """With ``intervene``: reward added to the learner's decision after which the expert takes
     over, and that transition stored as terminal (the learner's run ends there, as a violation
     ends it without interventions); None = neither (the rescue is then free for the learner)."""
+    intervene_beta: float = 1.0
+    """With ``intervene``: probability that the expert takes a decision of a hand-over (DAgger's
+    beta); otherwise the learner acts there, labelled by the expert as everywhere. Below 1 the
+    learner visits its own recovery states instead of only watching the expert's."""
 
     def __post_init__(self) -> None:
         if self.expert is not None and not isinstance(self.expert, str):
@@ -94,6 +98,11 @@ class DemoConfig:
             raise ValueError(f"demos.intervention_penalty must be a finite number or null, got {p!r}")
         if p is not None and not self.intervene:
             raise ValueError("demos.intervention_penalty needs demos.intervene")
+        b = self.intervene_beta
+        if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0.0 <= b <= 1.0:  # also refuses NaN
+            raise ValueError(f"demos.intervene_beta must be in [0, 1], got {b!r}")
+        if b != 1.0 and not self.intervene:
+            raise ValueError("demos.intervene_beta needs demos.intervene")
         if self.intervene and self.expert is None:
             raise ValueError("demos.intervene needs demos.expert (the rule that intervenes)")
         if self.intervene:

@@ -202,6 +202,14 @@ def _initialise_from(learner: Learner, cfg: TrainConfig, log) -> None:
     log(f"  initialised from {path} ({meta.get('decisions', 0):,} decisions, config {meta.get('config_hash')})")
 
 
+def _expert_share(in_handover: np.ndarray, beta: float, rng: np.random.Generator) -> np.ndarray:
+    """Where the expert acts: each hand-over decision with probability ``beta`` (no draw at 1,
+    so runs from before the option replay exactly)."""
+    if beta >= 1.0:
+        return in_handover
+    return in_handover & (rng.random(in_handover.shape[0]) < beta)
+
+
 def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
     torch.set_num_threads(cfg.threads)
     run = Path(runs) / cfg.run_name
@@ -211,6 +219,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
     replay = PrioritizedReplay(cfg.replay, rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 3])))
     demos: PrioritizedReplay | None = None
     act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 5]))
+    mix_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 6]))  # demos.intervene_beta's draws
     counters = {"decisions": 0, "updates": 0, "episodes": 0, "wall_s": 0.0, "next_eval": cfg.eval_every,
                 "pretrain_updates": 0, "best_eval": -1.0}
     env_seed = cfg.seed
@@ -220,7 +229,10 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         replay = ckpt["replay"]
         demos = ckpt.get("demos")
         counters.update(ckpt["counters"])
-        act_rng.bit_generator.state = json.loads(ckpt["rngs"])["act"]
+        rngs = json.loads(ckpt["rngs"])
+        act_rng.bit_generator.state = rngs["act"]
+        if "mix" in rngs:  # checkpoints from before demos.intervene_beta have none (they never drew)
+            mix_rng.bit_generator.state = rngs["mix"]
         torch.set_rng_state(ckpt["torch_rng"])
         env_seed = cfg.seed + 7919 * (counters["episodes"] + 1)  # fresh episodes after a resume
         log(f"resumed {run} at {counters['decisions']} decisions, {counters['updates']} updates")
@@ -242,7 +254,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                                     f"{cfg.demos.pretrain_updates:,} pre-training updates, "
                                     f"{cfg.demos.batch_fraction:.0%} of batches" if cfg.demos.enabled else "none"),
                  ("interventions", f"{cfg.demos.expert} where {cfg.demos.handover_params()}, penalty "
-                                   f"{cfg.demos.intervention_penalty}" if cfg.demos.intervene else "none")]:
+                                   f"{cfg.demos.intervention_penalty}, beta {cfg.demos.intervene_beta}"
+                                   if cfg.demos.intervene else "none")]:
         log(f"  {k:>18}: {v}")
 
     stop = {"flag": False}
@@ -258,7 +271,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
 
     def checkpoint() -> None:
         counters["wall_s"] = wall0 + time.monotonic() - t0
-        save_checkpoint(run, cfg, learner, replay, counters, {"act": act_rng}, demos)
+        save_checkpoint(run, cfg, learner, replay, counters, {"act": act_rng, "mix": mix_rng}, demos)
 
     def evaluate_and_log() -> None:
         res = evaluate_greedy(learner.online, cfg, meta, cfg.eval_episodes, cfg.eval_seed, cfg.eval_max_steps)
@@ -319,7 +332,10 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         labeller = ExpertLabeller(env, cfg.demos.expert, **cfg.demos.expert_params) if labelling else None
         handovers = [Handover(cfg.demos.handover_params()) for _ in range(cfg.n_envs)] if cfg.demos.intervene else None
         intervened = [0, 0]  # (expert decisions, all decisions) since the last print
-        expert_acts = intervening(env, handovers) if handovers is not None else None  # for the first decision
+        # in_handover: where the Handover says the expert should act; expert_acts: where it does
+        # (all of in_handover unless demos.intervene_beta < 1, DAgger's mixture).
+        in_handover = intervening(env, handovers) if handovers is not None else None  # for the first decision
+        expert_acts = _expert_share(in_handover, cfg.demos.intervene_beta, mix_rng) if handovers is not None else None
         obs = env.observation()
         t_loop = time.monotonic()
         last_print = t_loop
@@ -357,16 +373,17 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
             stored_terminated = terminated
             if handovers is not None:
                 # Who acts next (a finished environment's Handover was reset above: its new episode).
-                next_expert = intervening(env, handovers)
+                next_handover = intervening(env, handovers)
                 penalty = cfg.demos.intervention_penalty
                 if penalty is not None:
                     # The learner's run ends where the expert takes over, as a violation ends it in
                     # the paper's training: its last transition is terminal and costs the penalty,
                     # so being rescued is no cheaper than failing; the expert's segment is data.
-                    entering = next_expert & ~expert_acts & ~(terminated | truncated)
+                    entering = next_handover & ~in_handover & ~(terminated | truncated)
                     reward = np.where(entering, reward + penalty, reward)
                     stored_terminated = terminated | entering
-                expert_acts = next_expert
+                in_handover = next_handover
+                expert_acts = _expert_share(in_handover, cfg.demos.intervene_beta, mix_rng)
             replay.add(obs, actions, reward, stored_next, stored_terminated, truncated, env_ids=np.arange(cfg.n_envs),
                        labels=labels)
             obs = next_obs

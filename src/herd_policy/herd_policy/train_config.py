@@ -114,6 +114,8 @@ class TrainConfig:
             d["demos"].pop("intervene_params")
         if self.demos.intervention_penalty is None:
             d["demos"].pop("intervention_penalty")
+        if self.demos.intervene_beta == 1.0:
+            d["demos"].pop("intervene_beta")
         if self.sim.episode.violation_patience == 0:
             d["sim"]["episode"].pop("violation_patience")
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]

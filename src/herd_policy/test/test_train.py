@@ -109,6 +109,25 @@ def test_an_intervention_run_lets_the_expert_act_where_the_handover_says_and_lab
     entering = agent.terminated[:n] & (agent.reward[:n] < -500)
     assert entering.any() and (agent.label[:n][entering] < 0).all()  # the learner's own decisions
     assert config_from_mapping(pen).hash() != cfg.hash()
+    # beta 0: the hand-overs (and their penalties) happen, but the learner keeps acting in them
+    mixed = {**pen, "regime": "smoke-intervene-beta0", "demos": {**pen["demos"], "intervene_beta": 0.0}}
+    run = train(config_from_mapping(mixed), tmp_path, log=lambda *_: None)
+    agent = PrioritizedReplay.load(run / "replay.npz")
+    n = agent.added
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["counters"]["intervened"] == 0
+    assert (agent.label[:n] < 0).all() and (agent.terminated[:n] & (agent.reward[:n] < -500)).any()
+    # beta 0.5: the expert takes some of them; the draws resume where they stopped
+    half = {**mixed, "regime": "smoke-intervene-beta", "demos": {**mixed["demos"], "intervene_beta": 0.5}}
+    run = train(config_from_mapping(half), tmp_path, log=lambda *_: None)
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["counters"]["intervened"] > 0
+    assert "mix" in torch.load(run / "checkpoint.pt", weights_only=False)["rngs"]
+    assert len({config_from_mapping(c).hash() for c in (pen, mixed, half)}) == 3
+    assert config_from_mapping({**pen, "demos": {**pen["demos"], "intervene_beta": 1.0}}).hash() == config_from_mapping(pen).hash()
+    for bad in (1.5, -0.1, float("nan"), True):
+        with pytest.raises(ValueError, match="intervene_beta"):
+            config_from_mapping({**pen, "demos": {**pen["demos"], "intervene_beta": bad}})
+    with pytest.raises(ValueError, match="intervene_beta needs demos.intervene"):
+        config_from_mapping({**TINY, "demos": {"expert": "simple", "intervene_beta": 0.5}})
     with pytest.raises(ValueError, match="intervention_penalty"):
         config_from_mapping({**TINY, "demos": {"expert": "simple", "intervention_penalty": -50.0}})
     plain = config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32}})
@@ -228,6 +247,10 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     dots = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene-penalty-dots.yaml"))
     assert dots.env.sheep_mode == "circle+pixels" and penalty.env.sheep_mode == "circle"
     assert dataclasses.replace(dots, regime=penalty.regime, env=dataclasses.replace(dots.env, sheep_mode="circle")) == penalty
+    # ... and the beta check is the dots one with the expert taking half of the hand-over decisions.
+    beta = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene-penalty-dots-beta.yaml"))
+    assert beta.demos.intervene_beta == 0.5 and dots.demos.intervene_beta == 1.0
+    assert dataclasses.replace(beta, regime=dots.regime, demos=dataclasses.replace(beta.demos, intervene_beta=1.0)) == dots
     with pytest.raises(ValueError, match="no_such_gain"):
         config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
     bad = tmp_path / "bad.yaml"
