@@ -127,9 +127,10 @@ def _episode_rows(values_list: list[dict]) -> str:
 
 
 def _wait_until_recorded(node, stack: Stack, timeout_s: float) -> list[str]:
-    """Spin until the controller advertises ``shepherd/force`` (its last publisher) and the
-    recorder has subscribed to every herd topic with a publisher; the topics still missing
-    after ``timeout_s`` (or when a process died) are returned."""
+    """Spin until the controller has advertised ``shepherd/force`` and ``subgoal`` (a
+    ControllerNode creates them after any of its own, e.g. the policy node's ``policy/mode``)
+    and the recorder has subscribed to every herd topic with a publisher; the topics still
+    missing after ``timeout_s`` (or when a process died) are returned."""
     import rclpy
 
     end = time.monotonic() + timeout_s
@@ -138,8 +139,7 @@ def _wait_until_recorded(node, stack: Stack, timeout_s: float) -> list[str]:
                             {i.node_name for i in node.get_subscriptions_info_by_topic(name)})
                      for name, _ in node.get_topic_names_and_types()}
         missing = unrecorded_topics(endpoints)
-        if node.count_publishers("shepherd/force") == 0:
-            missing = missing + ["(the controller's shepherd/force)"]
+        missing += [f"(the controller's {t})" for t in ("shepherd/force", "subgoal") if node.count_publishers(t) == 0]
         if not missing or time.monotonic() > end or stack.failed():
             return missing
         rclpy.spin_once(node, timeout_sec=0.05)
