@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from herd_sim.bag.topics import select_topics
+
 CONTROLLERS = {
     "dqn": ("herd_policy", "policy"),
     "simple": ("herd_baselines", "simple_rule"),
@@ -41,8 +43,6 @@ def unrecorded_topics(endpoints: dict[str, tuple[int, set[str]]], namespace: str
     ``endpoints`` maps each graph topic to (publisher count, names of its subscribing nodes).
     A topic counts once it has a publisher (the recorder learns a topic's QoS from its
     publishers, so it cannot subscribe before) and lies in ``namespace``."""
-    from herd_sim.bag.topics import select_topics
-
     wanted = select_topics([(name, []) for name in endpoints], (), namespace, include_clock=False)
     return sorted(name for name, _ in wanted
                   if endpoints[name][0] > 0 and RECORDER_NODE not in endpoints[name][1])
