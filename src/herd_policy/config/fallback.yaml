@@ -2,6 +2,7 @@
 # `fallback` parameter, `evaluate --controller dqn-fallback`). Units: px and decisions (5 steps).
 # These are the defaults; a test keeps them equal.
 rule: simple            # the rule that takes over
+recovery_model: ""      # a DQN model file that takes over instead of the rule ("" = the rule)
 enter_radius: 30.0      # px: flock radius past which the rule acts (training's termination limit)
 enter_distance: 60.0    # px: shepherd distance to the flock centre past which the rule acts
 exit_radius: 25.0       # px: the DQN acts again once the radius is at most this ...

@@ -62,7 +62,10 @@ class DQNController:
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 17]))
         self.fresh = True
 
-    def act(self, obs: Observation) -> np.ndarray:
+    def observe(self, obs: Observation) -> np.ndarray:
+        """Render this decision's frame and push it on the frame stack (no network pass, no
+        action); return the stack. A controller that acts only now and then (a recovery) calls
+        this at the other decisions so that its stack is current when it acts."""
         centre = obs.sheep_pos.mean(axis=0)
         dist, sub = self.oracle.query(self.world, centre[None])
         self._subgoal = sub[0]
@@ -74,6 +77,10 @@ class DQNController:
             self.fresh = False
         else:
             stacked = self.stack.push(frame[None])
+        return stacked
+
+    def act(self, obs: Observation) -> np.ndarray:
+        stacked = self.observe(obs)
         with torch.inference_mode():
             q = self.net(torch.from_numpy(stacked)).numpy()[0]
         self.last_q = q

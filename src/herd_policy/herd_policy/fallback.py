@@ -9,7 +9,11 @@ hands the decision to a rule controller (the simple rule by default) where
 inside the penalty thresholds (**limit**), and after ``stall_decisions`` DQN decisions without
 geodesic progress until the rule has made some (**stall**).
 
-The DQN still sees every frame, so its frame stack is current when it takes over again.
+With ``recovery_model`` set, a second DQN (another model file) recovers instead of the rule,
+so every decision is a network's: a learned two-policy hybrid.
+
+The DQN still sees every frame, so its frame stack is current when it takes over again (and a
+recovery DQN sees every frame too, for the same reason).
 Implements the ``herd_sim.control.Controller`` protocol; ``mode`` is who acted last ("dqn" or
 "fallback"), ``mode_counts`` counts the decisions per mode and hand-over reason ("dqn",
 "fallback", "limit", "stall"; evaluate records it) and ``fallback_decisions`` is the rule's count.
@@ -48,7 +52,10 @@ class DQNWithFallback:
                              f"known: {[f.name for f in dataclasses.fields(FallbackParams)]}")
         self.params = dataclasses.replace(base, **overrides) if overrides else base
         self.dqn = dqn if dqn is not None else DQNController(model=model, epsilon=epsilon)
-        self.rule = make_controller(self.params.rule)
+        if self.params.recovery_model:
+            self.rule = DQNController(model=self.params.recovery_model)
+        else:
+            self.rule = make_controller(self.params.rule)
         self._clear()
 
     def _clear(self) -> None:
@@ -92,4 +99,6 @@ class DQNWithFallback:
         if self.mode == "fallback":
             self.mode_counts[self.reason] += 1
             force = self.rule.act(obs)
+        elif isinstance(self.rule, DQNController):
+            self.rule.observe(obs)  # a recovery network's frame stack stays current too
         return force

@@ -38,6 +38,9 @@ class FallbackParams:
 
     rule: str = "simple"
     """Registered rule controller that recovers (``herd_baselines.registry``)."""
+    recovery_model: str = ""
+    """A DQN model file that recovers instead of ``rule`` (a learned recovery: every decision is
+    a network's); "" (default): the rule recovers."""
     enter_radius: float = _EP.flock_radius_limit
     """Flock radius above which the rule takes over, px (30: training's termination limit)."""
     enter_distance: float = _EP.shepherd_distance_limit
@@ -66,6 +69,8 @@ class FallbackParams:
             raise ValueError(f"stall_decisions must be an integer >= 0 (0: off), got {self.stall_decisions!r}")
         if not isinstance(self.rule, str) or not self.rule or self.rule.startswith("dqn"):
             raise ValueError(f"rule must name a rule controller, got {self.rule!r}")
+        if not isinstance(self.recovery_model, str):
+            raise ValueError(f"recovery_model must be a model file path or '', got {self.recovery_model!r}")
 
 
 class Handover:

@@ -11,7 +11,8 @@ Parameters (read-only): ``model`` (model file; empty = the shipped
 takes over from a crossed termination limit until the flock is back inside the penalty
 thresholds or on a stall in geodesic progress: :class:`herd_policy.fallback.DQNWithFallback`;
 default '' = the DQN alone), ``fallback_params`` (its YAML; '' = the shipped
-``share/herd_policy/config/fallback.yaml``; with a fallback the node also publishes who made
+``share/herd_policy/config/fallback.yaml``, whose ``recovery_model`` puts a second DQN in the
+rule's place; with a fallback the node also publishes who made
 each decision on ``policy/mode``, diagnostic_msgs/DiagnosticStatus: message "dqn" or "fallback",
 values ``stamp_ns`` (the state answered), ``reason`` ("limit" | "stall" | ""), and the episode's
 ``dqn_decisions`` and ``fallback_decisions`` so far),
