@@ -53,9 +53,9 @@ class DQNWithFallback:
         self.params = dataclasses.replace(base, **overrides) if overrides else base
         self.dqn = dqn if dqn is not None else DQNController(model=model, epsilon=epsilon)
         if self.params.recovery_model:
-            self.rule = DQNController(model=self.params.recovery_model)
+            self.recovery = DQNController(model=self.params.recovery_model)
         else:
-            self.rule = make_controller(self.params.rule)
+            self.recovery = make_controller(self.params.rule)
         self._clear()
 
     def _clear(self) -> None:
@@ -78,7 +78,7 @@ class DQNWithFallback:
 
     @property
     def subgoal(self):
-        return self.rule.subgoal if self.mode == "fallback" else self.dqn.subgoal
+        return self.recovery.subgoal if self.mode == "fallback" else self.dqn.subgoal
 
     @property
     def last_frame(self):
@@ -87,18 +87,20 @@ class DQNWithFallback:
 
     def reset(self, world, cfg, seed: int) -> None:
         self.dqn.reset(world, cfg, seed)
-        self.rule.reset(world, cfg, seed)
+        self.recovery.reset(world, cfg, seed)
         self._clear()
 
     def act(self, obs: Observation) -> np.ndarray:
         if not (np.all(np.isfinite(obs.sheep_pos)) and np.all(np.isfinite(obs.shepherd_pos))) or len(obs.sheep_pos) == 0:
-            return self.rule.act(obs)  # the rule's checks answer a broken observation with zero force
+            if isinstance(self.recovery, DQNController):
+                return np.zeros(2)  # a broken observation gets zero force, as a rule's checks answer it
+            return self.recovery.act(obs)  # the rule's checks answer a broken observation with zero force
         force = self.dqn.act(obs)  # always: keeps the DQN's frame stack current
         self.handover.observe(obs.sheep_pos, obs.shepherd_pos, float(getattr(self.dqn, "last_geodesic", math.inf)))
         self.mode_counts[self.mode] += 1
         if self.mode == "fallback":
             self.mode_counts[self.reason] += 1
-            force = self.rule.act(obs)
-        elif isinstance(self.rule, DQNController):
-            self.rule.observe(obs)  # a recovery network's frame stack stays current too
+            force = self.recovery.act(obs)
+        elif isinstance(self.recovery, DQNController):
+            self.recovery.observe(obs)  # a recovery network's frame stack stays current too
         return force

@@ -189,11 +189,14 @@ def test_a_recovery_model_recovers_instead_of_the_rule_and_sees_every_frame(scen
         reference.act(obs)
         assert ctrl.mode == who
         if who == "fallback":  # the recovery network's Q-values on its own, current frame stack
-            assert np.array_equal(ctrl.rule.last_q, reference.last_q)
+            assert np.array_equal(ctrl.recovery.last_q, reference.last_q)
             assert not np.array_equal(force, RecordingDQN.FORCE)
         else:
             assert np.array_equal(force, RecordingDQN.FORCE)
     assert ctrl.mode_counts == {"dqn": 3, "fallback": 2, "limit": 2}
+    broken = _flock(centre, 5.0)
+    broken[0, 1] = np.nan
+    assert np.array_equal(ctrl.act(_obs(spec, broken, shepherd)), np.zeros(2))
 
 
 def test_a_missing_recovery_model_is_named():
