@@ -92,9 +92,8 @@ class DQNWithFallback:
 
     def act(self, obs: Observation) -> np.ndarray:
         if not (np.all(np.isfinite(obs.sheep_pos)) and np.all(np.isfinite(obs.shepherd_pos))) or len(obs.sheep_pos) == 0:
-            if isinstance(self.recovery, DQNController):
-                return np.zeros(2)  # a broken observation gets zero force, as a rule's checks answer it
-            return self.recovery.act(obs)  # the rule's checks answer a broken observation with zero force
+            # Zero force: a rule's own checks answer so (and log why); a network has no such checks.
+            return np.zeros(2) if isinstance(self.recovery, DQNController) else self.recovery.act(obs)
         force = self.dqn.act(obs)  # always: keeps the DQN's frame stack current
         self.handover.observe(obs.sheep_pos, obs.shepherd_pos, float(getattr(self.dqn, "last_geodesic", math.inf)))
         self.mode_counts[self.mode] += 1
