@@ -1,5 +1,7 @@
 """Fixtures shared by every package's tests and the workspace tests (pytest.ini's testpaths)."""
 
+import textwrap
+
 import pytest
 
 
@@ -16,3 +18,68 @@ def tiny_model(tmp_path_factory):
     path = tmp_path_factory.mktemp("model") / "tiny.pt"
     save_model(path, QNetwork(), EnvConfig(), train={"note": "untrained, for tests"}, config_hash="test", decisions=0)
     return path
+
+
+# -- a controller package that exists only for the tests -----------------------------------
+# It declares nothing but its entry point: ``toy_site`` writes, into a temporary folder, a module
+# ``herd_toy`` and the installed-dist metadata (``herd_toy-0.1.dist-info/entry_points.txt``) that
+# pip or colcon would write for a package whose setup.py says
+# ``entry_points={"herd.controllers": ["toy = herd_toy:TowardFlock"]}``. With the folder on
+# ``sys.path`` (in-process: ``toy_installed``) or ``PYTHONPATH`` (child processes), ``toy`` is an
+# installed controller like any other; herd_sim's tests use it instead of the packages above it.
+
+
+
+TOY_MODULE = textwrap.dedent('''
+    """A deliberately plain controller: head for a point behind the flock, seen from the goal."""
+    import numpy as np
+
+
+    class TowardFlock:
+        name = "toy"
+
+        def __init__(self, behind: float = 20.0, gain: float = 4.0):
+            if not behind > 0:
+                raise ValueError(f"behind must be > 0 px, got {behind}")
+            self.behind, self.gain = float(behind), float(gain)
+            self._subgoal = None
+
+        @property
+        def subgoal(self):
+            return self._subgoal
+
+        def reset(self, world, cfg, seed):
+            self._subgoal = None
+
+        def act(self, obs):
+            centre = np.asarray(obs.sheep_pos, dtype=float).mean(axis=0)
+            away = centre - np.asarray(obs.goal, dtype=float)
+            away = away / max(float(np.hypot(*away)), 1e-9)
+            self._subgoal = centre + self.behind * away
+            return self.gain * (self._subgoal - np.asarray(obs.shepherd_pos, dtype=float)) \\
+                - np.asarray(obs.shepherd_vel, dtype=float)
+''')
+
+ENTRY_POINTS = "[herd.controllers]\ntoy = herd_toy:TowardFlock\n"
+
+
+@pytest.fixture(scope="session")
+def toy_site(tmp_path_factory):
+    """A folder holding the toy controller package as an installed dist."""
+    site = tmp_path_factory.mktemp("toy_site")
+    (site / "herd_toy.py").write_text(TOY_MODULE)
+    info = site / "herd_toy-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: herd-toy\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(ENTRY_POINTS)
+    return site
+
+
+@pytest.fixture
+def toy_installed(toy_site, monkeypatch):
+    """The toy package importable and its entry point visible in this process."""
+    import importlib
+
+    monkeypatch.syspath_prepend(str(toy_site))
+    importlib.invalidate_caches()
+    return toy_site

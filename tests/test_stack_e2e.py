@@ -40,7 +40,7 @@ def in_process(controller_factory, kind, seeds, max_steps):
 
 @pytest.mark.parametrize("controller", ["simple", "complex", "strombom"])
 def test_each_rule_node_herds_an_open_episode_exactly_like_in_process(tmp_path, controller):
-    from herd_baselines.registry import make_controller
+    from herd_sim.controllers import make_controller
 
     proc, summary, _ = bringup(tmp_path, "--controller", controller, "--scenario", "open", "--seed", "1",
                                "--max-steps", "1500")
@@ -108,9 +108,10 @@ def test_the_policy_node_refuses_an_unknown_fallback_rule_or_a_missing_file(tmp_
                         "fallback:=simple", "-p", f"fallback_params:={tmp_path / 'none.yaml'}"],
                        capture_output=True, text=True, timeout=60, env=env)
     assert p.returncode != 0 and "none.yaml" in p.stdout + p.stderr, p.stdout + p.stderr
-    proc = subprocess.run([sys.executable, "-m", "herd_sim.bringup", "--controller", "simple", "--fallback", "simple"],
-                          capture_output=True, text=True, timeout=60)
-    assert proc.returncode == 2 and "--fallback applies to the dqn controller only" in proc.stderr
+    # A rule's node declares no fallback: it refuses the parameter at start-up, and the bring-up says so.
+    proc, _, out = bringup(tmp_path, "--controller", "simple", "--fallback", "simple", timeout=90)
+    assert proc.returncode == 4 and "a process died: controller" in proc.stderr, proc.stdout + proc.stderr
+    assert "unknown parameter(s) ['fallback']" in (out / "controller.log").read_text()
 
 
 def test_recording_the_run_gives_a_bag_whose_report_matches_the_summary(tmp_path):

@@ -57,3 +57,31 @@ def test_sim_config_is_installed_to_share():
 
     cfg = Path(get_package_share_directory("herd_sim")) / "config" / "sim.yaml"
     assert load_config(cfg) == SimConfig()
+
+
+# Dependencies point one way: herd_sim <- herd_planner <- herd_baselines, herd_policy; the two
+# controller packages sit side by side, and controllers are found by name (entry points).
+NOT_NAMED_IN = {
+    "herd_sim": ("herd_baselines", "herd_policy"),  # (its bring-up starts the planner node by name)
+    "herd_planner": ("herd_baselines", "herd_policy"),
+    "herd_baselines": ("herd_policy",),
+    "herd_policy": ("herd_baselines",),
+}
+
+
+@pytest.mark.parametrize("package", PACKAGES)
+def test_no_package_names_one_above_or_beside_it(package):
+    offenders = []
+    for path in sorted((ROOT / "src" / package).rglob("*")):
+        if path.suffix not in (".py", ".md", ".xml", ".yaml", ".cfg") or "__pycache__" in path.parts:
+            continue
+        text = path.read_text(errors="replace")
+        offenders += [f"{path.relative_to(ROOT)}: {name}" for name in NOT_NAMED_IN[package] if name in text]
+    assert not offenders, "\n".join(offenders)
+
+
+def test_no_controller_name_table_outside_the_entry_points():
+    """bringup and the launch file list the installed controllers; neither maps names to packages."""
+    for rel in ("src/herd_sim/herd_sim/bringup.py", "src/herd_sim/launch/herd.launch.py", "src/herd_sim/herd_sim/evaluate.py"):
+        text = (ROOT / rel).read_text()
+        assert "CONTROLLERS" not in text and '"simple_rule"' not in text and '"policy"' not in text, rel

@@ -6,10 +6,9 @@ PACKAGE = "herd_baselines"
 
 # Executables: `ros2 run herd_baselines <name>` finds lib/herd_baselines/<name> (setup.cfg install_scripts).
 CONSOLE_SCRIPTS = [
-    "simple_rule = herd_baselines.controller_node:main_simple",
-    "complex_rule = herd_baselines.controller_node:main_complex",
-    "strombom = herd_baselines.controller_node:main_strombom",
-    "evaluate = herd_baselines.evaluate:main",
+    "simple_rule = herd_baselines.nodes:main_simple",
+    "complex_rule = herd_baselines.nodes:main_complex",
+    "strombom = herd_baselines.nodes:main_strombom",
 ]
 
 setup(
@@ -27,5 +26,13 @@ setup(
     maintainer_email="herd-dev@example.com",
     description="Rule-based shepherds (simple rule, complex rule, Strombom driving/collecting) and their controller nodes.",
     license="Apache-2.0",
-    entry_points={"console_scripts": CONSOLE_SCRIPTS},
+    entry_points={
+        "console_scripts": CONSOLE_SCRIPTS,
+        # Controllers by name (herd_sim.controllers): evaluate, bringup and the launch file list these.
+        "herd.controllers": [
+            "simple = herd_baselines.simple_rule:SimpleRule",
+            "complex = herd_baselines.complex_rule:ComplexRule",
+            "strombom = herd_baselines.strombom:Strombom",
+        ],
+    },
 )

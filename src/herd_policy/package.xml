@@ -9,7 +9,6 @@
 
   <exec_depend>herd_sim</exec_depend>
   <exec_depend>herd_planner</exec_depend>
-  <exec_depend>herd_baselines</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>

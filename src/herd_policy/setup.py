@@ -9,7 +9,6 @@ CONSOLE_SCRIPTS = [
     "train = herd_policy.train:main",
     "policy = herd_policy.policy_node:main",
     "diagnose = herd_policy.diagnose:main",
-    "dagger = herd_policy.dagger:main",
     "snapshots = herd_policy.snapshots:main",
 ]
 
@@ -29,5 +28,20 @@ setup(
     maintainer_email="herd-dev@example.com",
     description="Local-view renderer, reward, double DQN with prioritized replay, trainer, evaluation, shipped models and the policy node.",
     license="Apache-2.0",
-    entry_points={"console_scripts": CONSOLE_SCRIPTS},
+    entry_points={
+        "console_scripts": CONSOLE_SCRIPTS,
+        # Controllers by name (herd_sim.controllers); the DQN ones are hosted by the policy node.
+        "herd.controllers": [
+            "dqn = herd_policy.controller:DQNController",
+            # The DQN with a rule taking over where its training never went (a split or left flock).
+            "dqn-fallback = herd_policy.fallback:DQNWithFallback",
+            # The rules restricted to the DQN's 8 noisy actions (the demonstrators of DQfD training).
+            "snapped-simple = herd_policy.expert:snapped_simple",
+            "snapped-complex = herd_policy.expert:snapped_complex",
+        ],
+        "herd.controller_nodes": [
+            "dqn = herd_policy.policy_node:PolicyNode",
+            "dqn-fallback = herd_policy.policy_node:PolicyNode",
+        ],
+    },
 )

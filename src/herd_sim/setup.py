@@ -13,6 +13,9 @@ CONSOLE_SCRIPTS = [
     "bag_info = herd_sim.bag.info_cli:main",
     "bag_recover = herd_sim.bag.info_cli:recover_main",
     "bag_report = herd_sim.bag.report_cli:main",
+    # Any installed controller (herd.controllers entry points) as a node, and the batched evaluator.
+    "controller = herd_sim.controller_node:main",
+    "evaluate = herd_sim.evaluate:main",
 ]
 
 setup(

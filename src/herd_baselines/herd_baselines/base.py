@@ -29,7 +29,7 @@ from herd_sim.params import SimConfig
 from herd_baselines.navigation import RoadmapQuery, roadmap_for
 from herd_baselines.params import NavigationParams
 from herd_baselines.steering import Steering, unit
-from herd_baselines.worldmodel import free_space_of
+from herd_sim.worldmodel import free_space_of
 
 log = logging.getLogger(__name__)
 

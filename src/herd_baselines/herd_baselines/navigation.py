@@ -32,7 +32,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from herd_baselines.params import NavigationParams
-from herd_baselines.worldmodel import FreeSpace
+from herd_sim.worldmodel import FreeSpace
 
 _OFFSETS = ((1, 0), (0, 1), (1, 1), (1, -1), (2, 1), (1, 2), (2, -1), (1, -2))
 _ROW_CACHE = 4096

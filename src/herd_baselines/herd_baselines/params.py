@@ -12,19 +12,15 @@ already span a circle of radius ~7 px, and a 2.5 px safety margin would run the 
 the sheep.)
 
 Every dataclass validates itself in ``__post_init__``; an invalid value raises ``ValueError``
-naming the key and its allowed range. ``params_from_dict`` / ``load_params`` read the same
-dataclasses from a mapping / YAML file and reject unknown keys.
+naming the key and its allowed range. ``herd_sim.controllers.load_params`` reads them from a
+YAML file and rejects unknown keys.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
-from pathlib import Path
-
-from herd_sim.config_io import load_yaml_config
-from typing import Any, TypeVar
+from typing import Any
 
 
 
@@ -215,30 +211,3 @@ class StrombomParams(NavigationParams):
         check_number("noise", self.noise, 0.0, 10.0)
         check_bool("use_milestones", self.use_milestones)
         check_number("milestone_distance", self.milestone_distance, 1.0, 250.0)
-
-
-P = TypeVar("P")
-
-
-def params_from_dict(cls: type[P], data: dict | None, where: str = "params") -> P:
-    """Build ``cls`` from a mapping; unknown keys raise ``ValueError`` naming them."""
-    if data is None:
-        return cls()
-    if not isinstance(data, dict):
-        raise ValueError(f"{where} must be a mapping, got {type(data).__name__}")
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise ValueError(f"unknown key(s) in {where}: {unknown}; allowed: {sorted(names)}")
-    return cls(**data)
-
-
-def load_params(cls: type[P], path: str | Path) -> P:
-    """Read ``cls`` from a YAML mapping at ``path``; errors name the file and the key."""
-    return load_yaml_config(path, "controller parameters",
-                            lambda data: params_from_dict(cls, data, where="controller parameters"))
-
-
-def params_to_dict(params: Any) -> dict:
-    """Plain mapping of a parameter dataclass (for logs and result files)."""
-    return dataclasses.asdict(params)

@@ -20,8 +20,9 @@ from herd_sim.world import World
 from herd_baselines.base import safe_zone_waypoint
 from herd_baselines.complex_rule import ComplexRule
 from herd_baselines.grouping import find_groups
-from herd_baselines.params import ComplexRuleParams, SimpleRuleParams, StrombomParams, load_params
-from herd_baselines.registry import CONTROLLERS, available, default_params_file, make_controller, register
+from herd_baselines.params import ComplexRuleParams, SimpleRuleParams, StrombomParams
+from herd_sim.controllers import load_params
+from herd_sim.controllers import available, controller_factory, default_params_file, make_controller
 from herd_baselines.steering import Steering
 
 NAMES = ("simple", "complex", "strombom")
@@ -208,15 +209,11 @@ def test_shipped_yaml_files_are_the_defaults():
         assert load_params(cls, path) == cls()
 
 
-def test_registry_is_one_line_extensible():
+def test_the_rules_are_installed_under_their_names():
+    """herd_baselines' setup.py declares them in the herd.controllers entry-point group."""
     assert set(NAMES) <= set(available())
-    register("simple-copy", "herd_baselines.simple_rule:SimpleRule")
-    try:
-        assert make_controller("simple-copy", min_radius=5.0).params.min_radius == 5.0
-    finally:
-        CONTROLLERS.pop("simple-copy")
-    with pytest.raises(ValueError):
-        register("broken", "no_colon_here")
+    assert controller_factory("complex") is ComplexRule
+    assert make_controller("simple", min_radius=5.0).params.min_radius == 5.0
 
 
 def test_runs_are_deterministic_batched_or_single():

@@ -1,4 +1,5 @@
-"""The controller node: its rclpy-free core, and one round trip over DDS (state in, force out)."""
+"""The rules in herd_sim's controller node: its rclpy-free shell, and one round trip over DDS
+(state in, force out)."""
 
 from __future__ import annotations
 
@@ -11,9 +12,9 @@ import pytest
 from herd_sim.control import observe
 from herd_sim.episode import HerdSim, make_episode
 from herd_sim.params import SimConfig
-from herd_baselines.node_core import ControllerShell, VelocityEstimator
-from herd_baselines.registry import make_controller
-from herd_baselines.worldmodel import FreeSpace
+from herd_sim.controller_shell import ControllerShell, VelocityEstimator
+from herd_sim.controllers import make_controller
+from herd_sim.worldmodel import FreeSpace
 
 DT_NS = 250_000_000  # one decision: 5 steps x 0.05 s
 
@@ -93,7 +94,10 @@ def test_node_answers_a_state_with_a_force_over_dds(source):
     from rclpy.parameter import Parameter
 
     from herd_sim import messages as m
-    from herd_baselines.controller_node import EVENTS, LATCHED, STREAM, ControllerNode
+    from herd_sim.controller_node import ControllerNode
+    from herd_sim.topics import events, latched, stream
+
+    LATCHED, EVENTS, STREAM = latched(), events(), stream()
 
     cfg = SimConfig()
     episode = make_episode("filter-1", 2, cfg)
@@ -175,14 +179,15 @@ def test_node_rejects_bad_parameters_at_start_up():
     rclpy = pytest.importorskip("rclpy")
     from rclpy.parameter import Parameter
 
-    from herd_baselines.controller_node import ControllerNode
+    from herd_sim.controller_node import ControllerNode
 
     context = rclpy.context.Context()
     rclpy.init(context=context, domain_id=_domain_id())
     try:
         for name, value, key in (("velocity_source", "guess", "velocity_source"),
                                  ("controller", "nope", "controller"),
-                                 ("params_file", "/nonexistent/file.yaml", "cannot read")):
+                                 ("params_file", "/nonexistent/file.yaml", "cannot read"),
+                                 ("modle", "typo.pt", r"unknown parameter\(s\) \['modle'\]")):
             with pytest.raises(ValueError, match=key):
                 ControllerNode("simple", "simple_rule", namespace=f"herd_test_{os.getpid()}_bad", context=context,
                                parameter_overrides=[Parameter(name, value=value)])

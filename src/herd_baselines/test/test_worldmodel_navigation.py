@@ -9,7 +9,7 @@ from herd_sim.scenarios import make_scene
 from herd_sim.world import World
 from herd_baselines.navigation import LatticeRoadmap, milestones_on_path, roadmap_for
 from herd_baselines.params import NavigationParams
-from herd_baselines.worldmodel import FreeSpace, MapWorld, free_space_of
+from herd_sim.worldmodel import FreeSpace, MapWorld, free_space_of
 
 
 @pytest.fixture(scope="module")

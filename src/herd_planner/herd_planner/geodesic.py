@@ -570,7 +570,7 @@ class Planner:
         self.free.check_point(s, "start")  # cheap, before a field for a new goal is built
         return self.field(goal).path(s, role="start")
 
-    # herd_baselines.navigation.RoadmapQuery: the rule controllers' two calls.
+    # The rule controllers' RoadmapQuery protocol (their navigation module): its two calls.
     def path(self, start, goal) -> np.ndarray | None:
         """Path ``(K, 2)`` px from ``start`` to ``goal`` inclusive, or None when there is none
         (unreachable, or a point inside an obstacle / outside / NaN)."""

@@ -38,7 +38,6 @@ from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
@@ -46,9 +45,7 @@ from herd_planner.errors import InvalidMapError, PlannerError
 from herd_planner.geodesic import Planner
 from herd_planner.params import SPECS, PlannerParams, field_docs
 from herd_planner.roadmap import free_space_from_grid
-
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from herd_sim import topics
 
 
 def _descriptor(name: str, docs: dict[str, str]) -> ParameterDescriptor:
@@ -98,12 +95,12 @@ class PlannerNode(Node):
         self._map_msg: OccupancyGrid | None = None
         self._map_error = "no map received yet"
         self._map_reason = "no_map"
-        self.create_subscription(OccupancyGrid, "map", self._on_map, LATCHED)
-        self._path_pub = self.create_publisher(Path, "plan_path", LATCHED)
-        self._marker_pub = self.create_publisher(MarkerArray, "markers/roadmap", LATCHED)
-        self.create_service(GetPlan, "plan", self._on_plan)
+        self.create_subscription(OccupancyGrid, topics.MAP, self._on_map, topics.latched())
+        self._path_pub = self.create_publisher(Path, topics.PLAN_PATH, topics.latched())
+        self._marker_pub = self.create_publisher(MarkerArray, topics.ROADMAP_MARKERS, topics.latched())
+        self.create_service(GetPlan, topics.PLAN_SERVICE, self._on_plan)
         self.get_logger().info(f"planner ready: clearance={self.params.clearance} n_nodes={self.params.n_nodes} "
-                               f"seed={self.params.seed}, waiting for {self.resolve_topic_name('map')}")
+                               f"seed={self.params.seed}, waiting for {self.resolve_topic_name(topics.MAP)}")
 
     # -- parameters -----------------------------------------------------------------------
     def _params_from(self, changes: dict) -> PlannerParams:

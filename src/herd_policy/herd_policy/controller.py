@@ -1,4 +1,10 @@
-"""The trained DQN as a :class:`herd_sim.control.Controller` (in-process and in the policy node)."""
+"""The trained DQN as a :class:`herd_sim.control.Controller` (in-process and in the policy node).
+
+Each decision it observes through :class:`herd_policy.observation.Observer`, the pipeline the
+training environment uses: sub-goal and local view from the world's 1 px occupancy raster (a
+``World`` in-process, the ``MapWorld`` of the ``map`` OccupancyGrid behind ROS: the same raster),
+so in-process, ROS and training observations are identical. The frame stack is its own.
+"""
 
 from __future__ import annotations
 
@@ -6,24 +12,11 @@ import numpy as np
 import torch
 
 from herd_policy.actions import action_to_force
-from herd_policy.env import SubgoalOracle
 from herd_policy.model import load_model
 from herd_policy.network import QNetwork
-from herd_policy.render import FrameStack, StaticLayer, render
+from herd_policy.observation import Observer
+from herd_policy.render import FrameStack
 from herd_sim.control import Observation
-
-_ORACLES: dict = {}
-
-
-def shared_oracle(planner_params) -> SubgoalOracle:
-    """One planner cache per process and parameter set (fixed scenes build their roadmap once).
-
-    It plans on the occupancy raster (``source="map"``): the same input behind ROS and in-process.
-    """
-    key = repr(planner_params)
-    if key not in _ORACLES:
-        _ORACLES[key] = SubgoalOracle(planner_params, source="map")
-    return _ORACLES[key]
 
 
 class DQNController:
@@ -45,7 +38,7 @@ class DQNController:
         self.epsilon = float(epsilon)
         self.sheep_mode = meta["env"]["sheep_mode"]
         self.actions = meta["actions"]
-        self.oracle = shared_oracle(meta["planner"])
+        self.observer = Observer(meta["planner"], self.sheep_mode)
         self._subgoal = None
         self.last_geodesic = float("inf")
         self.last_frame = None
@@ -57,20 +50,18 @@ class DQNController:
 
     def reset(self, world, cfg, seed: int) -> None:
         self.world = world
-        self.layer = StaticLayer.from_world(world)
         self.stack = FrameStack(1, int(self.meta["env"].get("frame_stack", 4)))
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 17]))
         self.fresh = True
 
     def observe(self, obs: Observation) -> np.ndarray:
-        """Render this decision's frame and push it on the frame stack (no network pass, no
-        action); return the stack. A controller that acts only now and then (a recovery) calls
-        this at the other decisions so that its stack is current when it acts."""
-        centre = obs.sheep_pos.mean(axis=0)
-        dist, sub = self.oracle.query(self.world, centre[None])
-        self._subgoal = sub[0]
-        self.last_geodesic = float(dist[0])  # px from the flock centre to the goal (inf: unknown)
-        frame = render(self.layer, obs.shepherd_pos, obs.sheep_pos, obs.goal, self._subgoal, sheep_mode=self.sheep_mode)
+        """Render this decision's frame, push it on the frame stack and return the stack: the
+        network's input in :meth:`act` (also sets ``subgoal``, ``last_geodesic``, ``last_frame``)."""
+        seen = self.observer.observe([self.world], np.asarray(obs.shepherd_pos, dtype=np.float64).reshape(1, 2),
+                                     np.asarray(obs.sheep_pos, dtype=np.float64)[None])
+        self._subgoal = seen.subgoal[0]
+        self.last_geodesic = float(seen.geodesic[0])  # px from the flock centre to the goal (inf: unknown)
+        frame = seen.frames[0]
         self.last_frame = frame
         if self.fresh:
             stacked = self.stack.reset(frame[None])

@@ -9,33 +9,27 @@ DQfD bootstraps the same Q-network from an expert's decisions and keeps learning
    a rule-based expert snapped to the 8 actions (:class:`~herd_policy.expert.SnappedRule`) and
    stores its transitions in a prioritized replay buffer of their own (never overwritten);
 2. pre-training: updates on demonstration batches only, with the double-DQN TD loss plus the
-   large-margin loss :func:`herd_policy.dqn.margin_loss` (the expert's action must beat every
-   other action by ``margin``);
+   supervised loss :func:`herd_policy.dqn.softmax_loss` toward the expert's action;
 3. fine-tuning: the learner acts (epsilon-greedy) and each update batch mixes
    ``batch_fraction`` demonstrations with its own experience; the supervised loss applies to
-   the demonstration rows and, with ``label_agent`` (DAgger, Ross et al. 2011), to the
+   the demonstration rows and, with ``label_agent`` (DAgger's labels, Ross et al. 2011), to the
    learner's own transitions too, each labelled with the action the expert would have taken
-   in the state the learner visited (the expert is run alongside, on the same observations);
-4. interventions (``intervene``): where a :class:`~herd_policy.handover.Handover` says the DQN
-   is out of its depth (a crossed termination limit, a stall), the expert acts instead and its
-   transitions are stored labelled with its action, so that the replay holds recoveries from the
-   learner's own failures, acted well (learning from interventions; the hybrid of
-   ``herd_policy.fallback`` at training time). :func:`intervening` computes the mask.
+   in the state the learner visited (the expert is run alongside, on the same observations).
 
 :class:`DemoConfig` holds every setting (``expert: null`` = plain double DQN, the paper's method).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from herd_policy.expert import SnappedRule, nearest_action
-from herd_policy.handover import FallbackParams, Handover
 from herd_policy.replay import PrioritizedReplay, ReplayBatch
 from herd_sim.control import observe
+from herd_sim.controllers import make_controller
 
 
 @dataclass(frozen=True)
@@ -44,8 +38,6 @@ class DemoConfig:
 
     expert: str | None = None
     """Rule controller whose snapped decisions are the demonstrations ("complex", "simple"); None = none."""
-    expert_params: dict = field(default_factory=dict)
-    """Parameters of the expert rule (``herd_baselines.params``), e.g. ``{steering: direct}``."""
     decisions: int = 50_000
     """Demonstration transitions collected once, at the start of the run."""
     pretrain_updates: int = 20_000
@@ -57,20 +49,6 @@ class DemoConfig:
     remedy for the compounding errors of imitating from the expert's states only."""
     seed_offset: int = 104_729
     """Demonstration episodes use seed stream ``seed + seed_offset`` (apart from training's)."""
-    intervene: bool = False
-    """While the learner acts, the expert takes the decision where a Handover says so (its
-    transitions labelled); the episodes' violation patience should leave it time to recover."""
-    intervene_params: dict = field(default_factory=dict)
-    """Hand-over thresholds (``herd_policy.handover.FallbackParams`` fields but ``rule``, which is
-    ``expert``); defaults: ``share/herd_policy/config/fallback.yaml``'s."""
-    intervention_penalty: float | None = None
-    """With ``intervene``: reward added to the learner's decision after which the expert takes
-    over, and that transition stored as terminal (the learner's run ends there, as a violation
-    ends it without interventions); None = neither (the rescue is then free for the learner)."""
-    intervene_beta: float = 1.0
-    """With ``intervene``: probability that the expert takes a decision of a hand-over (DAgger's
-    beta); otherwise the learner acts there, labelled by the expert as everywhere. Below 1 the
-    learner visits its own recovery states instead of only watching the expert's."""
 
     def __post_init__(self) -> None:
         if self.expert is not None and not isinstance(self.expert, str):
@@ -79,34 +57,11 @@ class DemoConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"demos.{name} must be a non-negative integer, got {v!r}")
-        if not isinstance(self.expert_params, dict):
-            raise ValueError(f"demos.expert_params must be a mapping of rule parameters, got {self.expert_params!r}")
         if self.expert is not None:
-            from herd_baselines.registry import make_controller
-
             try:
-                make_controller(self.expert, **self.expert_params)
+                make_controller(self.expert)
             except (KeyError, TypeError, ValueError) as err:
-                raise ValueError(f"demos.expert {self.expert!r} with {self.expert_params}: {err}") from err
-        if not isinstance(self.intervene, bool):
-            raise ValueError(f"demos.intervene must be true or false, got {self.intervene!r}")
-        if not isinstance(self.intervene_params, dict) or "rule" in self.intervene_params:
-            raise ValueError("demos.intervene_params must be a mapping of hand-over thresholds without 'rule' "
-                             f"(the expert intervenes), got {self.intervene_params!r}")
-        p = self.intervention_penalty
-        if p is not None and (isinstance(p, bool) or not isinstance(p, (int, float)) or not np.isfinite(p)):
-            raise ValueError(f"demos.intervention_penalty must be a finite number or null, got {p!r}")
-        if p is not None and not self.intervene:
-            raise ValueError("demos.intervention_penalty needs demos.intervene")
-        b = self.intervene_beta
-        if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0.0 <= b <= 1.0:  # also refuses NaN
-            raise ValueError(f"demos.intervene_beta must be in [0, 1], got {b!r}")
-        if b != 1.0 and not self.intervene:
-            raise ValueError("demos.intervene_beta needs demos.intervene")
-        if self.intervene and self.expert is None:
-            raise ValueError("demos.intervene needs demos.expert (the rule that intervenes)")
-        if self.intervene:
-            self.handover_params()
+                raise ValueError(f"demos.expert {self.expert!r}: {err}") from err
         if self.expert is not None and self.decisions < 1:
             raise ValueError("demos.decisions must be >= 1 when an expert is set")
         if not 0.0 <= self.batch_fraction < 1.0:
@@ -116,20 +71,13 @@ class DemoConfig:
     def enabled(self) -> bool:
         return self.expert is not None
 
-    def handover_params(self) -> FallbackParams:
-        """The hand-over thresholds of ``intervene`` (ValueError naming a bad one)."""
-        try:
-            return FallbackParams(rule=self.expert, **self.intervene_params)
-        except TypeError as err:
-            raise ValueError(f"demos.intervene_params: {err}") from err
-
 
 class ExpertLabeller:
     """One snapped expert per environment of a HerdVecEnv, following the learner's episodes."""
 
-    def __init__(self, env, expert: str, **rule_params):
+    def __init__(self, env, expert: str):
         self.env = env
-        self.experts = [SnappedRule(expert, **rule_params) for _ in range(env.n)]
+        self.experts = [SnappedRule(expert) for _ in range(env.n)]
         for i in range(env.n):
             self.start(i)
 
@@ -142,25 +90,14 @@ class ExpertLabeller:
         """The experts' actions ``(B,)`` for the environments' current states."""
         return np.array([e.rule_action(observe(self.env.sim, i)) for i, e in enumerate(self.experts)], dtype=np.int64)
 
-    def waypoint_distance(self) -> np.ndarray:
-        """Distance ``(B,)`` px from each shepherd to the waypoint its expert chose at the last
-        :meth:`labels` (inf where the expert has none)."""
-        pos = self.env.sim.state.shepherd_pos
-        out = np.full(self.env.n, np.inf)
-        for i, e in enumerate(self.experts):
-            w = e.subgoal
-            if w is not None:
-                out[i] = float(np.hypot(*(np.asarray(w) - pos[i])))
-        return out
 
-
-def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, log=print, **rule_params) -> dict:
+def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, log=print) -> dict:
     """Run ``env`` (a HerdVecEnv) with one snapped ``expert`` per environment until ``decisions``
     transitions are stored in ``replay``; returns counts of the finished episodes' statuses.
 
     Each expert is reset on its environment's episode (world, config, seed) whenever it starts.
     """
-    experts = ExpertLabeller(env, expert, **rule_params)
+    experts = ExpertLabeller(env, expert)
     obs = env.observation()
     statuses: dict[str, int] = {}
     stored = 0
@@ -186,15 +123,6 @@ def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, l
     return statuses
 
 
-def intervening(env, handovers: list[Handover]) -> np.ndarray:
-    """Boolean ``(B,)``: where the expert acts this decision, after updating each environment's
-    Handover with its current state (``env`` a HerdVecEnv; reset ``handovers[i]`` when episode i
-    begins)."""
-    s = env.sim.state
-    return np.array([h.observe(s.sheep_pos[i], s.shepherd_pos[i], float(env.geo[i])) == "fallback"
-                     for i, h in enumerate(handovers)])
-
-
 class MixedBatch(NamedTuple):
     """A learner batch of agent and demonstration transitions (numpy).
 
@@ -210,7 +138,6 @@ class MixedBatch(NamedTuple):
     weights: np.ndarray
     label: np.ndarray  # (B,) int64, -1 = no expert label
     n_agent: int  # the first n_agent rows come from the agent's replay
-    discount: np.ndarray | None = None  # (B,) float32 per-row bootstrap discount (n-step), None = gamma
 
 
 def _labels(batch: ReplayBatch, is_demo: bool) -> np.ndarray:
@@ -229,11 +156,8 @@ def mix(agent: ReplayBatch | None, demo: ReplayBatch | None) -> MixedBatch:
     cat = lambda name: np.concatenate([getattr(b, name) for b in parts])  # noqa: E731
     n_agent = 0 if agent is None else len(agent.action)
     labels = np.concatenate([_labels(b, b is demo) for b in parts])
-    with_discount = [b.discount is not None for b in parts]
-    if any(with_discount) and not all(with_discount):
-        raise ValueError("mix: one batch has n-step discounts and the other does not (replays with different n_step)")
     return MixedBatch(cat("obs"), cat("action"), cat("reward"), cat("next_obs"), cat("terminated"),
-                      cat("weights"), labels, n_agent, cat("discount") if all(with_discount) else None)
+                      cat("weights"), labels, n_agent)
 
 
 def expert_agreement(q_values: np.ndarray, expert_actions: np.ndarray) -> float:
@@ -241,4 +165,4 @@ def expert_agreement(q_values: np.ndarray, expert_actions: np.ndarray) -> float:
     return float(np.mean(np.argmax(q_values, axis=1) == np.asarray(expert_actions)))
 
 
-__all__ = ["DemoConfig", "ExpertLabeller", "collect_demos", "intervening", "MixedBatch", "mix", "expert_agreement", "nearest_action"]
+__all__ = ["DemoConfig", "ExpertLabeller", "collect_demos", "MixedBatch", "mix", "expert_agreement", "nearest_action"]

@@ -1,11 +1,11 @@
 """Why a trained model fails: its agreement with the expert along its own trajectories, and the
 state of the flock when it does.
 
-``diagnose --model filter-dqfd.pt --scenario filter-0,filter-1 --episodes 16 --seed 0``
+``diagnose --model filter-dqfd-patience-ensemble.pt --scenario filter-0,filter-1 --episodes 16 --seed 0``
 
 Runs the model greedily on evaluation episodes (the evaluation's settings: fear fixed, no
 violations, ``--max-steps``) and, at every decision, asks the snapped expert rule
-(``herd_policy.expert.SnappedRule``, which the DQfD / DAgger regimes imitate) what it would do in
+(``herd_policy.expert.SnappedRule``, which the DQfD regimes imitate) what it would do in
 the same state, without acting on it. Prints:
 
 - per episode: status, steps, the share of decisions with the flock radius (largest sheep
@@ -28,8 +28,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-RADIUS_BINS = (0.0, 10.0, 20.0, 25.0, 30.0, np.inf)
-"""Flock-radius bins of the agreement table, px (25 / 30: training's penalty / termination limits)."""
+def radius_bins(episode=None) -> tuple[float, ...]:
+    """Flock-radius bins of the agreement table, px: 0, 10, 20, then the episode's penalty and
+    termination radii (``herd_sim.params.EpisodeParams``: 25 / 30 by default)."""
+    from herd_sim.params import EpisodeParams
+
+    ep = episode or EpisodeParams()
+    return (0.0, 10.0, 20.0, ep.flock_radius_penalty, ep.flock_radius_limit, np.inf)
 
 
 @dataclass(frozen=True)
@@ -73,11 +78,13 @@ def trace(model: str, scenario: str, seeds, cfg, expert: str = "complex"):
     return sim.results(), decisions
 
 
-def agreement_table(decisions, n_actions: int = 8, bins=RADIUS_BINS) -> list[dict]:
+def agreement_table(decisions, n_actions: int = 8, bins=None) -> list[dict]:
     """Per flock-radius bin: share of the decisions, exact agreement, agreement within one
-    direction (actions are ``n_actions`` directions around the circle). Empty bins are left out."""
+    direction (actions are ``n_actions`` directions around the circle). Empty bins are left out;
+    ``bins`` default: :func:`radius_bins` of the default episode."""
     if not decisions:
         return []
+    bins = radius_bins() if bins is None else bins
     radius = np.array([d.radius for d in decisions])
     model = np.array([d.model_action for d in decisions])
     expert = np.array([d.expert_action for d in decisions])
@@ -113,15 +120,15 @@ def main(argv=None) -> int:
     ap.add_argument("--scenario", default="filter-0,filter-1", help="comma-separated scenario kinds")
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--seed", type=int, default=0, help="first seed (episode i uses seed + i)")
-    ap.add_argument("--max-steps", type=int, default=5000)
-    ap.add_argument("--fear", type=float, default=15.0)
+    ap.add_argument("--max-steps", type=int, default=None, help="step limit (default: the sim config's, 5000)")
+    ap.add_argument("--fear", type=float, default=None, help="fixed fear (default: the sim config's, 15)")
     ap.add_argument("--expert", default="complex", help="rule whose snapped action is compared")
     ap.add_argument("--json", help="write the tables to this file")
     args = ap.parse_args(argv)
-    if args.episodes < 1 or args.max_steps < 1:
+    if args.episodes < 1 or (args.max_steps is not None and args.max_steps < 1):
         ap.error("--episodes and --max-steps must be positive")
 
-    from herd_baselines.evaluate import build_config
+    from herd_sim.evaluate import build_config
     from herd_policy.model import ModelError, load_model, resolve_model_path
 
     try:
@@ -130,12 +137,12 @@ def main(argv=None) -> int:
     except ModelError as err:
         print(f"diagnose: {err}", file=sys.stderr)
         return 2
-    cfg = build_config(args.max_steps, args.fear, n_sheep=3)
+    cfg = build_config(args.max_steps, args.fear)
     report = {"model": model, "scenarios": {}}
     for scenario in args.scenario.split(","):
         results, decisions = trace(model, scenario, range(args.seed, args.seed + args.episodes), cfg, args.expert)
         modes = episode_modes(results, decisions, cfg.episode.flock_radius_limit, cfg.episode.shepherd_distance_limit)
-        table = agreement_table(decisions)
+        table = agreement_table(decisions, bins=radius_bins(cfg.episode))
         report["scenarios"][scenario] = {"episodes": modes, "agreement": table,
                                          "success": float(np.mean([r.success for r in results]))}
         print(f"{scenario}: success {report['scenarios'][scenario]['success']:.2f} over {len(results)} episodes")

@@ -5,11 +5,10 @@
 - :func:`double_dqn_loss`: Huber loss of ``Q_online(s, a)`` against ``y``, weighted by the
   importance weights and averaged over the batch; also returns the TD errors ``y - Q(s, a)``
   for the replay priorities.
-- :func:`margin_loss`: DQfD's large-margin supervised loss on demonstration rows,
-  ``max_a [Q(s, a) + margin (a != a_E)] - Q(s, a_E)``, averaged over those rows;
-  :func:`softmax_loss`: the cross-entropy of ``softmax(Q / temperature)`` against the expert's
-  action, the alternative that learns here (the hinge moves only two Q-values per row and, from
-  a fresh network, stays at its degenerate point where all actions tie).
+- :func:`softmax_loss`: the supervised loss on labelled rows (demonstrations, expert labels),
+  the cross-entropy of ``softmax(Q / temperature)`` against the expert's action. (DQfD's
+  large-margin hinge stayed at chance level here: it moves only two Q-values per row and, from a
+  fresh network, stays at its degenerate point where all actions tie; docs/results/dqn_filter_dqfd.md.)
 - :class:`EpsilonSchedule`: 1.0 -> 0.5 -> 0.02 in two linear slopes, then constant.
 - :class:`Learner`: online and target :class:`~herd_policy.network.QNetwork`, Adam, gradient
   clipping, periodic hard target sync; ``update(batch)`` does one step on a replay batch.
@@ -31,11 +30,10 @@ from herd_policy.network import QNetwork
 
 
 def double_dqn_target(online: nn.Module, target: nn.Module, reward: torch.Tensor, next_obs: torch.Tensor,
-                      terminated: torch.Tensor, gamma: float | torch.Tensor) -> torch.Tensor:
+                      terminated: torch.Tensor, gamma: float) -> torch.Tensor:
     """Double-DQN targets ``(B,)`` float32 (no gradient).
 
-    ``reward (B,)``, ``next_obs`` as the networks take it, ``terminated (B,)`` (1 = no bootstrap);
-    ``gamma`` a float or a per-row ``(B,)`` discount (``gamma^k`` of k-step returns)."""
+    ``reward (B,)``, ``next_obs`` as the networks take it, ``terminated (B,)`` (1 = no bootstrap)."""
     with torch.no_grad():
         best = online(next_obs).argmax(dim=1, keepdim=True)
         q_next = target(next_obs).gather(1, best).squeeze(1).float()
@@ -72,22 +70,6 @@ def _double_dqn_terms(online, target, obs, action, reward, next_obs, terminated,
     return per_sample.mean(), (y - q).detach(), q_all
 
 
-def margin_loss(q_values: torch.Tensor, expert_action: torch.Tensor, demo: torch.Tensor,
-                margin: float = 0.8) -> torch.Tensor:
-    """DQfD's large-margin classification loss (Hester et al. 2018, eq. 2).
-
-    ``J_E = max_a [Q(s, a) + l(a_E, a)] - Q(s, a_E)`` with ``l = margin`` for ``a != a_E`` and 0
-    for the expert's action ``a_E``; it is 0 exactly when ``a_E`` beats every other action by at
-    least ``margin``. Averaged over the rows with ``demo (B,)`` = 1 (0 when there are none).
-    """
-    q = q_values.float()
-    a = expert_action.long().unsqueeze(1)
-    bonus = torch.full_like(q, float(margin)).scatter(1, a, 0.0)
-    per_row = (q + bonus).max(dim=1).values - q.gather(1, a).squeeze(1)
-    d = demo.float()
-    return (per_row * d).sum() / d.sum().clamp(min=1.0)
-
-
 def softmax_loss(q_values: torch.Tensor, expert_action: torch.Tensor, demo: torch.Tensor,
                  temperature: float = 1.0) -> torch.Tensor:
     """Cross-entropy of ``softmax(Q / temperature)`` against the expert's action, averaged over
@@ -98,7 +80,7 @@ def softmax_loss(q_values: torch.Tensor, expert_action: torch.Tensor, demo: torc
     return (per_row * d).sum() / d.sum().clamp(min=1.0)
 
 
-SUPERVISED_LOSSES = ("margin", "softmax")
+SUPERVISED_LOSSES = ("softmax",)
 
 
 @dataclass(frozen=True)
@@ -167,23 +149,17 @@ class LearnerConfig:
     """``torch.compile`` the whole update (first call compiles for ~30 s)."""
     bf16: bool = False
     """bf16 autocast for the update's forward passes (validate on a learning curve first)."""
-    supervised: str = "margin"
-    """Supervised loss on labelled rows: "margin" (:func:`margin_loss`, DQfD's) or
-    "softmax" (:func:`softmax_loss`)."""
-    margin: float = 0.8
-    """DQfD margin of the expert's action over the others, in Q units (Hester et al.: 0.8)."""
+    supervised: str = "softmax"
+    """Supervised loss on labelled rows: "softmax" (:func:`softmax_loss`), the only one left
+    (DQfD's hinge "margin" was removed after commit d7f5dfe; the field stays so that regime
+    files name the loss they use)."""
     temperature: float = 1.0
     """Temperature of :func:`softmax_loss`, in Q units."""
     margin_weight: float = 1.0
-    """Weight of the supervised loss on demonstration rows (Hester et al.: 1; without
-    demonstrations in the batch the term is 0)."""
+    """Weight of the supervised loss on labelled rows (the name is DQfD's, whose supervised
+    term was a margin loss; without labelled rows in the batch the term is 0)."""
     seed: int = 0
     """Seed of the network initialisation (a forked torch RNG: the global one is untouched)."""
-    td_weight: float = 1.0
-    """Weight of the double-DQN TD loss (DQfD's lambda on the Q-learning term). Below 1 the
-    supervised term leads, as in imitation with Q-learning as a regulariser; at 0 the learner
-    only imitates (behaviour cloning / DAgger: the Q-values become the policy's logits) and
-    skips the next-state passes."""
 
     def __post_init__(self) -> None:
         if not self.lr > 0:
@@ -196,14 +172,12 @@ class LearnerConfig:
             raise ValueError(f"target_sync must be a positive integer, got {self.target_sync!r}")
         if not self.huber_delta > 0:
             raise ValueError(f"huber_delta must be > 0, got {self.huber_delta}")
-        if not (self.margin >= 0 and self.margin_weight >= 0):
-            raise ValueError(f"margin and margin_weight must be >= 0, got {self.margin}, {self.margin_weight}")
+        if not self.margin_weight >= 0:
+            raise ValueError(f"margin_weight must be >= 0, got {self.margin_weight}")
         if self.supervised not in SUPERVISED_LOSSES:
             raise ValueError(f"supervised must be one of {SUPERVISED_LOSSES}, got {self.supervised!r}")
         if not self.temperature > 0:
             raise ValueError(f"temperature must be > 0, got {self.temperature}")
-        if not (np.isfinite(self.td_weight) and self.td_weight >= 0):
-            raise ValueError(f"td_weight must be finite and >= 0, got {self.td_weight}")
 
 
 def _adam(params, cfg: LearnerConfig) -> tuple[torch.optim.Adam, bool]:
@@ -251,24 +225,12 @@ class Learner:
         return torch.as_tensor(np.asarray(x) if not isinstance(x, torch.Tensor) else x, device=self.device).to(dtype)
 
     # -- learning --------------------------------------------------------------------------
-    def _train_step(self, obs, action, reward, next_obs, terminated, weights, label, discount=None):
+    def _train_step(self, obs, action, reward, next_obs, terminated, weights, label):
         cfg = self.config
-        gamma = cfg.gamma if discount is None else discount
         with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
-            if cfg.td_weight > 0:
-                loss, td, q_all = _double_dqn_terms(self.online, self.target, obs, action, reward, next_obs,
-                                                    terminated, weights, gamma, cfg.huber_delta)
-                loss = cfg.td_weight * loss  # exact at 1.0
-            else:  # imitation only: no next-state passes (~40 % of an update), td errors reported as 0
-                q_all = self.online(obs).float()
-                loss = q_all.new_zeros(())
-                td = q_all.new_zeros(q_all.shape[0])
-            labelled = (label >= 0).float()
-            expert = label.clamp(min=0)
-            if cfg.supervised == "margin":
-                supervised = margin_loss(q_all, expert, labelled, cfg.margin)
-            else:
-                supervised = softmax_loss(q_all, expert, labelled, cfg.temperature)
+            loss, td, q_all = _double_dqn_terms(self.online, self.target, obs, action, reward, next_obs,
+                                                terminated, weights, cfg.gamma, cfg.huber_delta)
+            supervised = softmax_loss(q_all, label.clamp(min=0), (label >= 0).float(), cfg.temperature)
             if cfg.margin_weight > 0:
                 loss = loss + cfg.margin_weight * supervised
         self.optimizer.zero_grad(set_to_none=True)
@@ -284,20 +246,17 @@ class Learner:
         """One gradient step on ``batch`` (a ``ReplayBatch`` or anything with ``obs``,
         ``action``, ``reward``, ``next_obs``, ``terminated`` and ``weights``; numpy or torch;
         an optional ``label (B,)`` gives an expert's action per row, -1 = none: labelled rows
-        get the supervised loss toward it; an optional ``discount (B,)`` replaces ``gamma`` per
-        row, for n-step returns).
+        get the supervised loss toward it).
 
         Returns ``{"loss": float, "td": (B,) float32 numpy, "grad_norm": float, "synced": bool,
         "supervised": float}`` (the supervised loss on the labelled rows, 0 without).
         """
         label = getattr(batch, "label", None)
         label = np.full(len(batch.action), -1, dtype=np.int64) if label is None else label
-        discount = getattr(batch, "discount", None)
         loss, td, grad_norm, supervised = self._step(
             self._obs(batch.obs), self._vec(batch.action, torch.int64), self._vec(batch.reward, torch.float32),
             self._obs(batch.next_obs), self._vec(batch.terminated, torch.float32),
-            self._vec(batch.weights, torch.float32), self._vec(label, torch.int64),
-            None if discount is None else self._vec(discount, torch.float32))
+            self._vec(batch.weights, torch.float32), self._vec(label, torch.int64))
         self.updates += 1
         synced = self.updates % self.config.target_sync == 0
         if synced:

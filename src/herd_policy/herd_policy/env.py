@@ -2,7 +2,10 @@
 
 Spec (one environment; :class:`HerdVecEnv` runs B of them in one batched simulator):
 - observation: ``(4, 84, 84)`` uint8, the last 4 local views (``herd_policy.render``): shepherd,
-  goal, sub-goal, the flock (circle or pixels), obstacles and the outside of the world;
+  goal, sub-goal, the flock (circle or pixels), obstacles and the outside of the world. Views,
+  sub-goals and geodesic distances come from ``herd_policy.observation.Observer``, which the
+  deployed DQN controller uses too: planned and drawn on the world's 1 px occupancy raster (the
+  ``map`` topic's), never on the exact obstacle geometry, so training sees what deployment sees;
 - action: ``Discrete(8)``, a force of fixed magnitude in one of 8 directions with clipped
   Gaussian angle noise (``herd_policy.actions``), held for ``frame_skip`` simulation steps;
 - reward: Algorithm 1 of the paper (projection reward toward the sub-goal + geodesic path reward)
@@ -23,13 +26,10 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 
-from collections import OrderedDict
-
-from herd_planner.geodesic import RELAXED, Planner
 from herd_planner.params import PlannerParams
-from herd_planner.roadmap import FreeSpace
 from herd_policy.actions import N_ACTIONS, ActionParams, action_to_force
-from herd_policy.render import FRAME, SHEEP_MODES, FrameStack, StaticLayer, render_batch
+from herd_policy.observation import Observer
+from herd_policy.render import FRAME, SHEEP_MODES, FrameStack
 from herd_policy.reward import RewardParams, decision_reward, moving_reward, threshold_penalties
 from herd_sim.episode import HerdSim, flock_centre, make_episode
 from herd_sim.params import SimConfig
@@ -42,7 +42,7 @@ class EnvConfig:
     scenarios: tuple = ("filter-0", "filter-1")
     """Scenario kinds, used in turn per episode."""
     sheep_mode: str = "circle"
-    """Local-view flock representation: 'circle', 'pixels' or 'circle+pixels' (``herd_policy.render``).
+    """Local-view flock representation: 'circle' or 'pixels' (``herd_policy.render``).
     The reward is the circle's (Algorithm 1 on the flock centre) in every mode."""
     reward: RewardParams = field(default_factory=RewardParams)
     actions: ActionParams = field(default_factory=ActionParams)
@@ -56,51 +56,13 @@ class EnvConfig:
             raise ValueError("scenarios must name at least one scenario kind")
 
 
-class SubgoalOracle:
-    """Geodesic distance and sub-goal of flock centres, per world.
-
-    Planners are cached per World object (fixed scenes share one World, so their roadmap is
-    built once); the cache keeps the worlds alive so that ids are not reused. ``source`` "world"
-    plans on the exact geometry (training); "map" on the 1 px occupancy raster that the ``map``
-    topic carries (``world.occupancy(1.0)``), which a controller behind ROS also has, so that
-    in-process and ROS runs plan identically.
-    """
-
-    def __init__(self, params: PlannerParams, capacity: int = 32, source: str = "world"):
-        if source not in ("world", "map"):
-            raise ValueError(f"source must be 'world' or 'map', got {source!r}")
-        self.params = params
-        self.capacity = capacity
-        self.source = source
-        self._planners: OrderedDict[int, tuple] = OrderedDict()
-
-    def planner(self, world) -> Planner:
-        key = id(world)
-        hit = self._planners.get(key)
-        if hit is None:
-            if self.source == "world":
-                planner = Planner.from_world(world, self.params)
-            else:
-                planner = Planner(FreeSpace.from_occupancy(world.occupancy(1.0), 1.0), self.params)
-            hit = (world, planner)
-            self._planners[key] = hit
-            while len(self._planners) > self.capacity:
-                self._planners.popitem(last=False)
-        else:
-            self._planners.move_to_end(key)
-        return hit[1]
-
-    def query(self, world, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distance ``(M,)`` px (inf when unknown) and sub-goal ``(M, 2)`` (the goal when unknown)."""
-        fieldmap = self.planner(world).field(world.goal)
-        dist, sub, status = fieldmap.query_batch(centres)
-        unknown = status < RELAXED
-        sub = np.where(unknown[:, None], world.goal[None], sub)
-        return np.where(unknown, np.inf, dist), sub
-
-
 class HerdVecEnv:
-    """B auto-resetting herding environments stepped in one batched simulator."""
+    """B auto-resetting herding environments stepped in one batched simulator.
+
+    ``geo (B,)`` and ``subgoal (B, 2)`` are the current flock centres' geodesic distances and
+    sub-goals; they and the frames come from ``observer`` (:class:`herd_policy.observation.Observer`),
+    the same pipeline as the deployed :class:`herd_policy.controller.DQNController`.
+    """
 
     def __init__(self, n_envs: int, sim: SimConfig, env: EnvConfig | None = None, seed: int = 0):
         if not isinstance(n_envs, int) or n_envs < 1:
@@ -108,15 +70,11 @@ class HerdVecEnv:
         self.n = n_envs
         self.sim_cfg = sim
         self.cfg = env or EnvConfig()
-        self.reward_params = RewardParams.from_episode(sim.episode, **{
-            k: getattr(self.cfg.reward, k) for k in ("d_min", "still_reward", "forward_scale", "backward_scale",
-                                                     "small_scale", "violation_penalty", "termination_penalty",
-                                                     "goal_reward")})
-        self.oracle = SubgoalOracle(self.cfg.planner)
+        self.reward_params = self.cfg.reward  # the violation thresholds: sim.episode
+        self.observer = Observer(self.cfg.planner, self.cfg.sheep_mode)
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
         self._episode_seeds = np.random.SeedSequence([seed, 13])
         self.episode_counter = 0
-        self._layers: dict[int, StaticLayer] = {}
         specs = [self._next_episode() for _ in range(n_envs)]
         self.sim = HerdSim(specs, sim)
         self.stack = FrameStack(n_envs, self.cfg.frame_stack)
@@ -131,14 +89,6 @@ class HerdVecEnv:
         self.episode_counter += 1
         return make_episode(kind, seed, self.sim_cfg)
 
-    def _layer(self, world) -> StaticLayer:
-        key = id(world)
-        if key not in self._layers:
-            if len(self._layers) > 64:
-                self._layers.clear()
-            self._layers[key] = StaticLayer.from_world(world)
-        return self._layers[key]
-
     def _worlds(self, idx):
         return [self.sim.episodes[i].scene.world for i in idx]
 
@@ -146,15 +96,12 @@ class HerdVecEnv:
         if not hasattr(self, "geo"):
             self.geo = np.zeros(self.n)
             self.subgoal = np.zeros((self.n, 2))
-        centres = flock_centre(self.sim.state.sheep_pos[idx])
-        for j, i in enumerate(idx):
-            d, s = self.oracle.query(self.sim.episodes[i].scene.world, centres[j:j + 1])
-            self.geo[i], self.subgoal[i] = d[0], s[0]
+        self.geo[idx], self.subgoal[idx] = self.observer.geodesic(self._worlds(idx),
+                                                                  flock_centre(self.sim.state.sheep_pos[idx]))
 
     def _render(self, idx: np.ndarray) -> np.ndarray:
         s = self.sim.state
-        return render_batch([self._layer(w) for w in self._worlds(idx)], s.shepherd_pos[idx], s.sheep_pos[idx],
-                            self.sim.goal[idx], self.subgoal[idx], sheep_mode=self.cfg.sheep_mode)
+        return self.observer.frames(self._worlds(idx), s.shepherd_pos[idx], s.sheep_pos[idx], self.subgoal[idx])
 
     def observation(self) -> np.ndarray:
         """``(B, 4, 84, 84)`` uint8 stacks (oldest frame first)."""
@@ -179,7 +126,8 @@ class HerdVecEnv:
                              old_sub, self.sim.goal_radius, self.reward_params)
         if not known.all():
             move = move._replace(r_move=np.where(known, move.r_move, move.r_move - move.r_path))
-        dr = decision_reward(move, s.sheep_pos, s.shepherd_pos, self.sim.goal, self.sim.goal_radius, self.reward_params)
+        dr = decision_reward(move, s.sheep_pos, s.shepherd_pos, self.sim.goal, self.sim.goal_radius, self.reward_params,
+                             self.sim_cfg.episode)
         reward = np.asarray(dr.reward, dtype=np.float64)
         status = self.sim.status
         if self.sim_cfg.episode.violation_patience:

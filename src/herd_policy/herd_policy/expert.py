@@ -1,11 +1,11 @@
 """A rule-based controller restricted to the DQN's action space: the expert of demonstrations.
 
-:class:`SnappedRule` asks a rule controller (``herd_baselines``) for its force, takes the nearest
-of the 8 action directions (``herd_policy.actions``) and applies that action exactly as the DQN
-would (fixed magnitude, clipped Gaussian angle noise). The DQN has no "stand still" action, so
-the snapped rule always pushes at full force: how well it still herds measures how much of the
-rule survives the paper's action space, and its decisions are the demonstrations that
-``herd_policy.demos`` records for pre-training.
+:class:`SnappedRule` asks a rule controller (found by name, ``herd_sim.controllers``) for its
+force, takes the nearest of the 8 action directions (``herd_policy.actions``) and applies that
+action exactly as the DQN would (fixed magnitude, clipped Gaussian angle noise). The DQN has no
+"stand still" action, so the snapped rule always pushes at full force: how well it still herds
+measures how much of the rule survives the paper's action space, and its decisions are the
+demonstrations that ``herd_policy.demos`` records for pre-training.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from herd_policy.actions import DIRECTIONS, ActionParams, action_to_force
+from herd_sim.controllers import make_controller
 
 
 def nearest_action(force: np.ndarray) -> np.ndarray:
@@ -25,8 +26,6 @@ class SnappedRule:
     """``herd_sim.control.Controller``: a rule's force snapped to the nearest action direction."""
 
     def __init__(self, rule: str = "complex", actions: ActionParams | None = None, **rule_params):
-        from herd_baselines.registry import make_controller
-
         self.rule = make_controller(rule, **rule_params)
         self.name = f"snapped-{rule}"
         self.actions = actions or ActionParams()

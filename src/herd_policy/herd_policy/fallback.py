@@ -9,11 +9,7 @@ hands the decision to a rule controller (the simple rule by default) where
 inside the penalty thresholds (**limit**), and after ``stall_decisions`` DQN decisions without
 geodesic progress until the rule has made some (**stall**).
 
-With ``recovery_model`` set, a second DQN (another model file) recovers instead of the rule,
-so every decision is a network's: a learned two-policy hybrid.
-
-The DQN still sees every frame, so its frame stack is current when it takes over again (and a
-recovery DQN sees every frame too, for the same reason).
+The DQN still sees every frame, so its frame stack is current when it takes over again.
 Implements the ``herd_sim.control.Controller`` protocol; ``mode`` is who acted last ("dqn" or
 "fallback"), ``mode_counts`` counts the decisions per mode and hand-over reason ("dqn",
 "fallback", "limit", "stall"; evaluate records it) and ``fallback_decisions`` is the rule's count.
@@ -31,6 +27,7 @@ import numpy as np
 from herd_policy.controller import DQNController
 from herd_policy.handover import FallbackParams, Handover
 from herd_sim.control import Observation
+from herd_sim.controllers import make_controller
 
 __all__ = ["DQNWithFallback", "FallbackParams"]
 
@@ -43,8 +40,6 @@ class DQNWithFallback:
 
     def __init__(self, params: FallbackParams | None = None, model: str | None = None, epsilon: float = 0.0,
                  dqn: DQNController | None = None, **overrides):
-        from herd_baselines.registry import make_controller  # the rules live in herd_baselines
-
         base = params or FallbackParams()
         unknown = set(overrides) - {f.name for f in dataclasses.fields(FallbackParams)}
         if unknown:
@@ -52,14 +47,11 @@ class DQNWithFallback:
                              f"known: {[f.name for f in dataclasses.fields(FallbackParams)]}")
         self.params = dataclasses.replace(base, **overrides) if overrides else base
         self.dqn = dqn if dqn is not None else DQNController(model=model, epsilon=epsilon)
-        if self.params.recovery_model:
-            self.recovery = DQNController(model=self.params.recovery_model)
-        else:
-            self.recovery = make_controller(self.params.rule)
+        self.rule = make_controller(self.params.rule)
         self._clear()
 
-    def _clear(self) -> None:
-        self.handover = Handover(self.params)
+    def _clear(self, episode=None) -> None:
+        self.handover = Handover(self.params, episode)
         self.mode_counts: Counter = Counter()
 
     @property
@@ -78,7 +70,7 @@ class DQNWithFallback:
 
     @property
     def subgoal(self):
-        return self.recovery.subgoal if self.mode == "fallback" else self.dqn.subgoal
+        return self.rule.subgoal if self.mode == "fallback" else self.dqn.subgoal
 
     @property
     def last_frame(self):
@@ -87,19 +79,16 @@ class DQNWithFallback:
 
     def reset(self, world, cfg, seed: int) -> None:
         self.dqn.reset(world, cfg, seed)
-        self.recovery.reset(world, cfg, seed)
-        self._clear()
+        self.rule.reset(world, cfg, seed)
+        self._clear(cfg.episode if cfg is not None else None)  # the hand-over's default thresholds
 
     def act(self, obs: Observation) -> np.ndarray:
         if not (np.all(np.isfinite(obs.sheep_pos)) and np.all(np.isfinite(obs.shepherd_pos))) or len(obs.sheep_pos) == 0:
-            # Zero force: a rule's own checks answer so (and log why); a network has no such checks.
-            return np.zeros(2) if isinstance(self.recovery, DQNController) else self.recovery.act(obs)
+            return self.rule.act(obs)  # the rule's checks answer a broken observation with zero force
         force = self.dqn.act(obs)  # always: keeps the DQN's frame stack current
         self.handover.observe(obs.sheep_pos, obs.shepherd_pos, float(getattr(self.dqn, "last_geodesic", math.inf)))
         self.mode_counts[self.mode] += 1
         if self.mode == "fallback":
             self.mode_counts[self.reason] += 1
-            force = self.recovery.act(obs)
-        elif isinstance(self.recovery, DQNController):
-            self.recovery.observe(obs)  # a recovery network's frame stack stays current too
+            force = self.rule.act(obs)
         return force

@@ -13,10 +13,8 @@ split flock nor a left one; and it can dither beside a compact flock without pro
   rule has brought it ``stall_progress`` px below that best (and the flock is within the exit
   thresholds).
 
-Used by :class:`herd_policy.fallback.DQNWithFallback` (evaluation, the policy node) and by
-training with interventions (``demos.intervene``: the expert acts where this says "fallback"),
-so both hand over on the same rule. Parameters: :class:`FallbackParams`
-(``share/herd_policy/config/fallback.yaml``).
+Used by :class:`herd_policy.fallback.DQNWithFallback` (evaluation, the policy node).
+Parameters: :class:`FallbackParams` (``share/herd_policy/config/fallback.yaml``).
 """
 
 from __future__ import annotations
@@ -29,26 +27,26 @@ import numpy as np
 from herd_sim.episode import flock_centre, flock_radius
 from herd_sim.params import EpisodeParams
 
-_EP = EpisodeParams()
-
 
 @dataclass(frozen=True)
 class FallbackParams:
-    """When the rule takes over and hands back (px, decisions; defaults: herd_sim's violation thresholds)."""
+    """When the rule takes over and hands back (px, decisions). The four thresholds default to
+    None: the episode's violation thresholds (``herd_sim.params.EpisodeParams``, their one home),
+    resolved by :meth:`thresholds`."""
 
     rule: str = "simple"
-    """Registered rule controller that recovers (``herd_baselines.registry``)."""
-    recovery_model: str = ""
-    """A DQN model file that recovers instead of ``rule`` (a learned recovery: every decision is
-    a network's); "" (default): the rule recovers."""
-    enter_radius: float = _EP.flock_radius_limit
-    """Flock radius above which the rule takes over, px (30: training's termination limit)."""
-    enter_distance: float = _EP.shepherd_distance_limit
-    """Shepherd distance to the flock centre above which the rule takes over, px (60)."""
-    exit_radius: float = _EP.flock_radius_penalty
-    """The DQN takes over again once the radius is at most this ... px (25) ..."""
-    exit_distance: float = _EP.shepherd_distance_penalty
-    """... and the shepherd distance at most this, px (50)."""
+    """Rule controller that recovers, by its registered name (``herd_sim.controllers``)."""
+    enter_radius: float | None = None
+    """Flock radius above which the rule takes over, px (None: ``flock_radius_limit``, 30, where
+    training's episodes end)."""
+    enter_distance: float | None = None
+    """Shepherd distance to the flock centre above which the rule takes over, px (None:
+    ``shepherd_distance_limit``, 60)."""
+    exit_radius: float | None = None
+    """The DQN takes over again once the radius is at most this ... px (None:
+    ``flock_radius_penalty``, 25) ..."""
+    exit_distance: float | None = None
+    """... and the shepherd distance at most this, px (None: ``shepherd_distance_penalty``, 50)."""
     stall_decisions: int = 50
     """DQN decisions without ``stall_progress`` of geodesic progress before the rule takes over
     (0: never; 50 = 250 steps chosen over 0 and 100 on the validation seeds:
@@ -59,25 +57,37 @@ class FallbackParams:
     def __post_init__(self) -> None:
         for name in ("enter_radius", "enter_distance", "exit_radius", "exit_distance", "stall_progress"):
             v = getattr(self, name)
+            if v is None and name != "stall_progress":
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-                raise ValueError(f"{name} must be a positive finite number of px, got {v!r}")
-        if self.exit_radius > self.enter_radius or self.exit_distance > self.enter_distance:
-            raise ValueError("the exit thresholds must not exceed the enter thresholds "
-                             f"(radius {self.exit_radius} > {self.enter_radius} or distance "
-                             f"{self.exit_distance} > {self.enter_distance})")
+                raise ValueError(f"{name} must be a positive finite number of px (or null: the episode's), got {v!r}")
+        self.thresholds(EpisodeParams())  # given thresholds must fit together with the defaults
         if isinstance(self.stall_decisions, bool) or not isinstance(self.stall_decisions, int) or self.stall_decisions < 0:
             raise ValueError(f"stall_decisions must be an integer >= 0 (0: off), got {self.stall_decisions!r}")
         if not isinstance(self.rule, str) or not self.rule or self.rule.startswith("dqn"):
             raise ValueError(f"rule must name a rule controller, got {self.rule!r}")
-        if not isinstance(self.recovery_model, str):
-            raise ValueError(f"recovery_model must be a model file path or '', got {self.recovery_model!r}")
+
+
+    def thresholds(self, episode: EpisodeParams) -> tuple[float, float, float, float]:
+        """(enter_radius, enter_distance, exit_radius, exit_distance) px, the unset ones from
+        ``episode``; ValueError when an exit threshold exceeds its enter threshold."""
+        enter_r = episode.flock_radius_limit if self.enter_radius is None else float(self.enter_radius)
+        enter_d = episode.shepherd_distance_limit if self.enter_distance is None else float(self.enter_distance)
+        exit_r = episode.flock_radius_penalty if self.exit_radius is None else float(self.exit_radius)
+        exit_d = episode.shepherd_distance_penalty if self.exit_distance is None else float(self.exit_distance)
+        if exit_r > enter_r or exit_d > enter_d:
+            raise ValueError("the exit thresholds must not exceed the enter thresholds "
+                             f"(radius {exit_r} > {enter_r} or distance {exit_d} > {enter_d})")
+        return enter_r, enter_d, exit_r, exit_d
 
 
 class Handover:
     """Who acts in one episode, updated once per decision (see the module docstring)."""
 
-    def __init__(self, params: FallbackParams | None = None):
+    def __init__(self, params: FallbackParams | None = None, episode: EpisodeParams | None = None):
         self.params = params or FallbackParams()
+        self.enter_radius, self.enter_distance, self.exit_radius, self.exit_distance = \
+            self.params.thresholds(episode or EpisodeParams())
         self.reset()
 
     def reset(self) -> None:
@@ -101,13 +111,13 @@ class Handover:
         "dqn" or "fallback"."""
         p = self.params
         if self.mode == "fallback":
-            inside = radius <= p.exit_radius and distance <= p.exit_distance
+            inside = radius <= self.exit_radius and distance <= self.exit_distance
             recovered = self.reason == "limit" or geodesic < self._stall_best - p.stall_progress
             if inside and recovered:
                 self.mode, self.reason = "dqn", ""
                 self._best, self._since_best = geodesic, 0
             return self.mode
-        if radius > p.enter_radius or distance > p.enter_distance:
+        if radius > self.enter_radius or distance > self.enter_distance:
             self.mode, self.reason = "fallback", "limit"
             return self.mode
         if not math.isfinite(geodesic):

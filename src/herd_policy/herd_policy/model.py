@@ -62,7 +62,7 @@ def shipped_model_path(name: str) -> Path:
 
 def resolve_model_path(name_or_path) -> Path:
     """An existing path as it is; otherwise a bare file name among the shipped models
-    (``filter-dqfd.pt``); ModelError when neither exists."""
+    (``filter-dqfd-patience-ensemble.pt``); ModelError when neither exists."""
     p = Path(name_or_path)
     if p.is_file():
         return p

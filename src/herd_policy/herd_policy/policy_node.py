@@ -1,6 +1,6 @@
 """``ros2 run herd_policy policy``: the trained DQN behind the herd topics.
 
-The same node shell as the rule-based controllers (``herd_baselines.controller_node``: map, goal,
+The same node shell as every controller (``herd_sim.controller_node``: map, goal,
 episode and state in; ``shepherd/force`` and ``subgoal`` out, answering each state stamp once),
 driving a :class:`herd_policy.controller.DQNController`, plus the DQN's input frame on
 ``local_view`` (sensor_msgs/Image, mono8, 84 x 84, row 0 = the top of the view).
@@ -11,13 +11,15 @@ Parameters (read-only): ``model`` (model file; empty = the shipped
 takes over from a crossed termination limit until the flock is back inside the penalty
 thresholds or on a stall in geodesic progress: :class:`herd_policy.fallback.DQNWithFallback`;
 default '' = the DQN alone), ``fallback_params`` (its YAML; '' = the shipped
-``share/herd_policy/config/fallback.yaml``, whose ``recovery_model`` puts a second DQN in the
-rule's place; with a fallback the node also publishes who made
+``share/herd_policy/config/fallback.yaml``; with a fallback the node also publishes who made
 each decision on ``policy/mode``, diagnostic_msgs/DiagnosticStatus: message "dqn" or "fallback",
 values ``stamp_ns`` (the state answered), ``reason`` ("limit" | "stall" | ""), and the episode's
 ``dqn_decisions`` and ``fallback_decisions`` so far),
 and those of the shell (``sim_config``, ``seed``, ``velocity_source``). A missing or corrupt
-model stops the node at start-up with a message naming the file.
+model stops the node at start-up with a message naming the file. Registered as the node of the
+``dqn`` and ``dqn-fallback`` controllers (``herd.controller_nodes``), so ``ros2 run herd_sim
+controller dqn`` is this node too; for ``dqn-fallback`` an empty ``fallback`` means the rule of
+the fallback YAML.
 """
 
 from __future__ import annotations
@@ -30,14 +32,14 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from sensor_msgs.msg import Image
 
-from herd_baselines.controller_node import ControllerNode, run
-from herd_baselines.registry import register
 from herd_policy.controller import DQNController
 from herd_policy.fallback import DQNWithFallback, FallbackParams
 from herd_policy.model import ModelError, shipped_model_path
+from herd_sim import topics
+from herd_sim.controller_node import ControllerNode, run
+from herd_sim.controllers import load_params
 
 SHIPPED_MODEL = "filter-dqfd-patience-ensemble.pt"
-register("dqn", "herd_policy.controller:DQNController")
 
 
 def shipped_model() -> Path:
@@ -66,17 +68,17 @@ class PolicyNode(ControllerNode):
             description="YAML of the fallback's thresholds ('' = share/herd_policy/config/fallback.yaml)",
             read_only=True))
         rule = str(self.get_parameter("fallback").value)
-        if rule:
+        if rule or name == "dqn-fallback":
             from ament_index_python.packages import get_package_share_directory
-
-            from herd_baselines.params import load_params
 
             path = self.get_parameter("fallback_params").value or str(
                 Path(get_package_share_directory("herd_policy")) / "config" / "fallback.yaml")
             # ValueError (the node stops, saying why) for a bad file or an unknown rule.
-            ctrl = DQNWithFallback(load_params(FallbackParams, path), dqn=ctrl, rule=rule)
-            self.pub_mode = self.create_publisher(DiagnosticStatus, "policy/mode", 10)
-        self.pub_view = self.create_publisher(Image, "local_view", 10)
+            params = load_params(FallbackParams, path)
+            ctrl = DQNWithFallback(params, dqn=ctrl, **({"rule": rule} if rule else {}))
+            rule = ctrl.params.rule
+            self.pub_mode = self.create_publisher(DiagnosticStatus, topics.POLICY_MODE, topics.stream())
+        self.pub_view = self.create_publisher(Image, topics.LOCAL_VIEW, topics.stream())
         return ctrl, f"{model}, fallback {rule}" if rule else model
 
     def _answer(self, decision) -> None:

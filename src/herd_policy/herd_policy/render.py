@@ -19,7 +19,7 @@ What is drawn, in this order (later items overwrite earlier ones):
    padded by 42 px, then sliced; a cell is outside when its centre is outside the world
    rectangle, else obstacle when its centre is strictly inside an obstacle polygon (obstacle
    parts beyond the walls show as outside).
-2. sheep, one of three representations:
+2. sheep ``SHEEP``, one of two representations:
    - ``"circle"``: a 1 px hollow circle, centre = sheep mean, radius = max sheep distance to
      the mean (at least ``min_circle_radius`` px so one sheep stays visible). When part of the
      ring is in the frame that part is drawn; when none of it is, a 3 x 3 mark (clipped to the
@@ -27,10 +27,6 @@ What is drawn, in this order (later items overwrite earlier ones):
    - ``"pixels"``: 3 x 3 px per sheep centred on its pixel (clipped at the frame edge); a sheep
      whose pixel is outside the frame is drawn as a 3 x 3 mark at the border crossing of the
      segment shepherd -> sheep.
-   - ``"circle+pixels"`` (ours, not the paper's): the circle in ``SHEEP``, then each sheep's
-     square (or border mark) over it in ``SHEEP_DOT``. The circle alone hides where a stray
-     sheep is (a ring says how far the farthest sheep is, not in which direction); the squares
-     say it, while a network trained on the circle keeps the ring it learned from.
 3. sub-goal ``SUBGOAL``, 1 px; outside the frame: at the border crossing of shepherd -> sub-goal.
 4. goal ``GOAL``, 1 px; outside the frame: at the border crossing of shepherd -> goal.
 5. shepherd ``SHEPHERD``, 3 x 3 px at rows/cols 41..43.
@@ -65,8 +61,6 @@ OUTSIDE = 64
 """Cells outside the world rectangle (beyond the walls)."""
 OBSTACLE = 96
 """Cells inside an obstacle polygon."""
-SHEEP_DOT = 128
-"""The sheep squares drawn over the circle in the ``"circle+pixels"`` view."""
 SHEEP = 160
 """The sheep circle, sheep squares and their border marks."""
 SUBGOAL = 200
@@ -76,7 +70,7 @@ GOAL = 230
 SHEPHERD = 255
 """The shepherd's 3 x 3 square at the centre."""
 
-SHEEP_MODES = ("circle", "pixels", "circle+pixels")
+SHEEP_MODES = ("circle", "pixels")
 
 _SHIFT = 8  # cv2 fixed-point bits for sub-pixel circle centres and radii
 _ONE = 1 << _SHIFT
@@ -221,7 +215,10 @@ def render_batch(layers: StaticLayer | Sequence[StaticLayer], shepherd_pos, shee
     env = np.arange(b)
 
     # -- sheep ---------------------------------------------------------------------------
-    if sheep_mode != "pixels":
+    if sheep_mode == "pixels":
+        marks = _mark_pixels(to_uv(sheep), start_uv[:, None, :], to_px(sheep))  # (B, N, 2)
+        _draw_squares(out, env[:, None], marks, SHEEP)
+    else:
         centre, radius = flock_circle(sheep)
         radius = np.maximum(radius, min_circle_radius)
         c_uv = to_uv(centre)
@@ -239,9 +236,6 @@ def render_batch(layers: StaticLayer | Sequence[StaticLayer], shepherd_pos, shee
         if hidden.size:
             marks = _mark_pixels(c_uv[hidden], start_uv[hidden], to_px(centre)[hidden])  # (M, 2)
             _draw_squares(out, hidden[:, None], marks[:, None, :], SHEEP)
-    if sheep_mode != "circle":
-        marks = _mark_pixels(to_uv(sheep), start_uv[:, None, :], to_px(sheep))  # (B, N, 2)
-        _draw_squares(out, env[:, None], marks, SHEEP if sheep_mode == "pixels" else SHEEP_DOT)
 
     # -- sub-goal and goal: 1 px each (one vectorized pass for both) ----------------------
     points, drawn = [goal], [np.ones(b, dtype=bool)]

@@ -24,18 +24,6 @@ Memory layout (why: a 20,000-transition buffer of ``(4, 84, 84)`` obs + next_obs
   is ever sampled with a stale frame. ``frame_reserve`` (default ``capacity // 4 + 256``)
   makes that rare (it needs an average episode shorter than ~4 decisions).
 
-N-step returns (``n_step > 1``; Sutton & Barto ch. 7, as in DQfD and Rainbow): transitions are
-stored one decision at a time as above, and each remembers the ``added`` number of the next
-transition of its stream (``succ``; linked only when the stream goes on with exactly the
-frames it ended on, so a restarted environment never links two episodes). :meth:`sample`
-follows those links up to ``n_step - 1`` times from each drawn transition and returns
-``reward = r_0 + g r_1 + ... + g^(k-1) r_(k-1)``, the ``next_obs`` and ``terminated`` of the
-k-th transition and ``discount = g^k`` (``g`` = the caller's ``gamma``), where ``k <= n_step``
-stops early at an episode end (termination: no bootstrap; time limit: bootstrapped from the
-final observation) or at the newest transition of a stream (whose successor is not stored yet).
-A successor is newer than its predecessor, so it is overwritten later: a live transition's
-links always point to live transitions. Priorities belong to the drawn (first) transition.
-
 Priorities: the tree holds ``p_i = (|td_i| + eps) ** alpha``; a new transition gets the largest
 ``|td| + eps`` seen so far (1 at the start) to the power alpha. Sampling is proportional with
 stratified segments: the total is cut into ``batch`` equal segments and one value is drawn
@@ -159,8 +147,6 @@ class ReplayConfig:
     """Steps (the caller's unit, e.g. decisions) over which beta anneals linearly."""
     priority_eps: float = 1e-6
     """Added to |td| so no transition gets priority 0."""
-    n_step: int = 1
-    """Decisions summed into one sampled return (1 = the one-step transition as stored)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "frame_shape", tuple(int(s) for s in self.frame_shape))
@@ -179,8 +165,6 @@ class ReplayConfig:
             raise ValueError(f"beta_steps must be a non-negative integer, got {self.beta_steps!r}")
         if not self.priority_eps > 0:
             raise ValueError(f"priority_eps must be > 0, got {self.priority_eps}")
-        if not isinstance(self.n_step, int) or isinstance(self.n_step, bool) or self.n_step < 1:
-            raise ValueError(f"n_step must be a positive integer, got {self.n_step!r}")
 
     @property
     def frame_slots(self) -> int:
@@ -191,7 +175,7 @@ class ReplayConfig:
     def memory_bytes(self) -> int:
         """Approximate bytes the buffer allocates."""
         frames = self.frame_slots * int(np.prod(self.frame_shape))
-        per_transition = 2 * self.stack * 8 + 8 + 8 + 4 + 1 + 1 + 8 + 8
+        per_transition = 2 * self.stack * 8 + 8 + 8 + 4 + 1 + 1 + 8
         return frames + self.capacity * per_transition + 2 * (1 << max(0, (self.capacity - 1).bit_length())) * 8
 
 
@@ -207,7 +191,18 @@ class ReplayBatch(NamedTuple):
     indices: np.ndarray  # (B,) int64 slots, for update_priorities
     beta: float
     label: np.ndarray | None = None  # (B,) int64 expert action labels, -1 = none (None = no labels)
-    discount: np.ndarray | None = None  # (B,) float32 bootstrap discount gamma^k of n-step rows (None = gamma)
+
+
+def _config_fields(saved: dict) -> dict:
+    """ReplayConfig keyword arguments from a saved config (JSON lists become tuples). Files
+    written up to commit d7f5dfe carry ``n_step`` (n-step returns, removed since): 1, the
+    one-step returns this buffer samples, is dropped; anything else is refused."""
+    cfg = dict(saved)
+    cfg["frame_shape"] = tuple(cfg["frame_shape"])
+    n_step = cfg.pop("n_step", 1)
+    if n_step != 1:
+        raise ValueError(f"replay file of an n_step={n_step} buffer: n-step returns were removed after commit d7f5dfe")
+    return cfg
 
 
 class PrioritizedReplay:
@@ -232,14 +227,12 @@ class PrioritizedReplay:
         self.terminated = np.zeros(c.capacity, dtype=bool)
         self.label = np.full(c.capacity, -1, dtype=np.int64)
         self.alive = np.zeros(c.capacity, dtype=bool)
-        self.succ = np.full(c.capacity, -1, dtype=np.int64)  # added number of the stream's next transition
         self.tree = SumTree(c.capacity)
         self.frames_written = 0
         self.added = 0  # transitions ever added; the next slot is added % capacity
         self.evicted = 0  # transitions dropped because a frame they needed was overwritten
         self.max_priority = 1.0
         self._streams: dict[int, np.ndarray] = {}  # env id -> serials of its last next_obs
-        self._last_added: dict[int, int] = {}  # env id -> added number of its last transition
 
     # -- bookkeeping ---------------------------------------------------------------------
     def __len__(self) -> int:
@@ -322,10 +315,6 @@ class PrioritizedReplay:
             hint = np.concatenate([o[1:], none[:1]])
             n = self._intern(next_obs[k], hint)
             slot = self.added % c.capacity
-            prev = self._last_added.get(e, -1)
-            if prev >= 0 and prev >= self.added - c.capacity and np.array_equal(o, self._streams.get(e, none)):
-                self.succ[prev % c.capacity] = self.added  # the stream goes on from the frames it ended on
-            self.succ[slot] = -1
             self.obs_serial[slot], self.next_serial[slot] = o, n
             self.min_serial[slot] = min(o.min(), n.min())
             self.action[slot], self.reward[slot], self.terminated[slot] = action[k], reward[k], terminated[k]
@@ -335,10 +324,8 @@ class PrioritizedReplay:
             self.added += 1
             if terminated[k] or truncated[k]:
                 self._streams.pop(e, None)
-                self._last_added.pop(e, None)
             else:
                 self._streams[e] = n
-                self._last_added[e] = self.added - 1
         self.tree.set(slots, np.full(b, new_priority))
         self._evict_stale()
         return slots
@@ -355,16 +342,10 @@ class PrioritizedReplay:
             self.evicted += int(stale.size)
 
     # -- sampling ------------------------------------------------------------------------
-    def sample(self, batch_size: int, step: int = 0, beta: float | None = None,
-               gamma: float | None = None) -> ReplayBatch:
+    def sample(self, batch_size: int, step: int = 0, beta: float | None = None) -> ReplayBatch:
         """A proportional, stratified minibatch of ``batch_size`` transitions.
 
-        ``beta`` defaults to :meth:`beta` at ``step``. With ``n_step > 1`` the rows are n-step
-        returns discounted by ``gamma`` (required then) and carry ``discount``; with
-        ``n_step = 1`` ``gamma`` is not used and ``discount`` is None. Raises ``ValueError``
-        when empty."""
-        if self.config.n_step > 1 and (gamma is None or not 0.0 <= float(gamma) <= 1.0):
-            raise ValueError(f"an n_step={self.config.n_step} replay needs gamma in [0, 1] to sample, got {gamma!r}")
+        ``beta`` defaults to :meth:`beta` at ``step``. Raises ``ValueError`` when empty."""
         n = len(self)
         if n == 0:
             raise ValueError("cannot sample from an empty replay buffer")
@@ -393,41 +374,10 @@ class PrioritizedReplay:
         weights = (n * probs) ** (-beta)
         weights = (weights / weights.max()).astype(np.float32)
         fo = self.obs_serial[idx] % self._f
-        if self.config.n_step == 1:
-            fn = self.next_serial[idx] % self._f
-            return ReplayBatch(self.frames[fo], self.action[idx].copy(), self.reward[idx].copy(),
-                               self.frames[fn], self.terminated[idx].astype(np.float32), weights,
-                               idx.astype(np.int64), beta, self.label[idx].copy())
-        reward, last, terminated, discount = self.n_step_returns(idx, float(gamma))
-        fn = self.next_serial[last] % self._f
-        return ReplayBatch(self.frames[fo], self.action[idx].copy(), reward, self.frames[fn],
-                           terminated.astype(np.float32), weights, idx.astype(np.int64), beta,
-                           self.label[idx].copy(), discount)
-
-    def n_step_returns(self, idx, gamma: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """For live slots ``idx (M,)``: the discounted sum of up to ``n_step`` rewards along each
-        stream (float32), the slot of the last transition summed (its ``next_obs`` is the
-        bootstrap state), whether that one terminated, and the bootstrap discount ``gamma^k``
-        (float32)."""
-        c = self.config
-        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
-        ret = self.reward[idx].astype(np.float64)
-        discount = np.full(idx.shape, float(gamma))
-        last = idx.copy()
-        done = self.terminated[idx].copy()
-        for _ in range(c.n_step - 1):
-            nxt = self.succ[last]
-            ok = ~done & (nxt >= 0) & (nxt >= self.added - c.capacity)
-            slot = nxt % c.capacity
-            ok &= self.alive[slot]
-            if not ok.any():
-                break
-            s = slot[ok]
-            ret[ok] += discount[ok] * self.reward[s]
-            discount[ok] *= gamma
-            last[ok] = s
-            done[ok] = self.terminated[s]
-        return ret.astype(np.float32), last, done, discount.astype(np.float32)
+        fn = self.next_serial[idx] % self._f
+        return ReplayBatch(self.frames[fo], self.action[idx].copy(), self.reward[idx].copy(),
+                           self.frames[fn], self.terminated[idx].astype(np.float32), weights,
+                           idx.astype(np.int64), beta, self.label[idx].copy())
 
     def update_priorities(self, idx, td_errors) -> None:
         """Set priorities ``(|td| + eps) ** alpha`` for slots ``idx (M,)`` (evicted slots are skipped).
@@ -455,11 +405,10 @@ class PrioritizedReplay:
             "frames": self.frames[:used],
             "obs_serial": self.obs_serial, "next_serial": self.next_serial, "min_serial": self.min_serial,
             "action": self.action, "reward": self.reward, "terminated": self.terminated, "alive": self.alive,
-            "label": self.label, "succ": self.succ,
+            "label": self.label,
             "priorities": self.tree.leaves(),
             "stream_ids": np.array(streams, dtype=np.int64),
             "stream_serials": np.array([self._streams[e] for e in streams], dtype=np.int64).reshape(len(streams), self.config.stack),
-            "stream_last_added": np.array([self._last_added.get(e, -1) for e in streams], dtype=np.int64),
             "meta": {
                 "config": dataclasses.asdict(self.config),
                 "frames_written": self.frames_written, "added": self.added, "evicted": self.evicted,
@@ -471,8 +420,7 @@ class PrioritizedReplay:
     def load_state_dict(self, state: dict) -> None:
         """Restore from :meth:`state_dict` (the config must match this buffer's)."""
         meta = state["meta"]
-        cfg = dict(meta["config"])
-        cfg["frame_shape"] = tuple(cfg["frame_shape"])
+        cfg = _config_fields(meta["config"])
         if ReplayConfig(**cfg) != self.config:
             raise ValueError(f"replay config mismatch: checkpoint {cfg} vs buffer {dataclasses.asdict(self.config)}")
         if meta["rng"]["bit_generator"] != type(self.rng.bit_generator).__name__:
@@ -484,14 +432,11 @@ class PrioritizedReplay:
         for name in ("obs_serial", "next_serial", "min_serial", "action", "reward", "terminated", "alive"):
             getattr(self, name)[...] = state[name]
         self.label[...] = state["label"] if "label" in state else -1  # files from before labels existed
-        self.succ[...] = state["succ"] if "succ" in state else -1  # files from before n-step links
         self.tree.tree[:] = 0.0
         self.tree.leaves()[:] = state["priorities"]
         self.tree.rebuild()
         self._streams = {int(e): np.array(s, dtype=np.int64)
                          for e, s in zip(state["stream_ids"], state["stream_serials"])}
-        last = state.get("stream_last_added", np.full(len(state["stream_ids"]), -1))
-        self._last_added = {int(e): int(a) for e, a in zip(state["stream_ids"], last) if a >= 0}
         self.frames_written = int(meta["frames_written"])
         self.added = int(meta["added"])
         self.evicted = int(meta["evicted"])
@@ -511,8 +456,7 @@ class PrioritizedReplay:
         with np.load(path, allow_pickle=False) as data:
             state = {k: data[k] for k in data.files}
         state["meta"] = json.loads(str(state.pop("meta")))
-        cfg = dict(state["meta"]["config"])
-        cfg["frame_shape"] = tuple(cfg["frame_shape"])
+        cfg = _config_fields(state["meta"]["config"])
         buf = cls(ReplayConfig(**cfg), np.random.Generator(getattr(np.random, state["meta"]["rng"]["bit_generator"])()))
         buf.load_state_dict(state)
         return buf

@@ -18,10 +18,14 @@ Pixel representation: the moving reward is the sum over sheep of each sheep's pr
 (``r1`` or ``r2`` with that sheep's own positions and the sub-goal); there is no path reward.
 
 Violation reward (magnitudes are not in the paper; chosen here, see :class:`RewardParams`):
-``violation_penalty`` for each of "flock radius > 25 px" and "shepherd farther than 50 px from
-the sheep centre", per decision; ``termination_penalty`` instead when the flock radius exceeds
-30 px or the shepherd distance 60 px (the episode then ends as a violation: the caller ends it,
-:func:`violation` reports it). Goal reward: ``goal_reward`` when every sheep is inside the goal.
+``violation_penalty`` for each of "flock radius > ``flock_radius_penalty``" and "shepherd farther
+than ``shepherd_distance_penalty`` from the sheep centre", per decision; ``termination_penalty``
+instead when the flock radius exceeds ``flock_radius_limit`` or the shepherd distance
+``shepherd_distance_limit`` (the episode then ends as a violation: the simulator ends it,
+:func:`violation` reports it). The four thresholds (25 / 50 / 30 / 60 px by default) are the
+simulator's :class:`herd_sim.params.EpisodeParams`, their one home: the functions here take the
+episode parameters, so the reward and the simulator's termination never disagree.
+Goal reward: ``goal_reward`` when every sheep is inside the goal.
 """
 
 from __future__ import annotations
@@ -36,8 +40,6 @@ from herd_sim.episode import all_in_goal
 from herd_policy.render import flock_circle
 from herd_sim.params import EpisodeParams
 
-_EP = EpisodeParams()
-
 # Branch codes returned for tests and logs.
 PROJ_STILL, PROJ_FORWARD, PROJ_BACKWARD, PROJ_SMALL = 0, 1, 2, 3
 """Projection branch: D_diff < d_min (r1); D_proj > d_min; D_proj < -d_min; |D_proj| <= d_min."""
@@ -48,7 +50,8 @@ d < -d_min; |d| <= d_min."""
 
 @dataclass(frozen=True)
 class RewardParams:
-    """Every constant of the reward. Lengths in px, rewards per decision."""
+    """Every constant of the reward but the violation thresholds (``EpisodeParams``'). Lengths in
+    px, rewards per decision."""
 
     d_min: float = 1.0
     """Minimum move / projection / path-difference threshold (Algorithm 1's d_min), px."""
@@ -60,14 +63,6 @@ class RewardParams:
     """Scale of regress (Algorithm 1: 4; must exceed forward_scale to avoid circling)."""
     small_scale: float = 4.0
     """A projection / path difference within +-d_min gives ``-small_scale * d_min`` (Algorithm 1: 4)."""
-    flock_radius_penalty: float = _EP.flock_radius_penalty
-    """Flock radius (max sheep distance to the centre) above which a decision is penalized, px (25)."""
-    flock_radius_limit: float = _EP.flock_radius_limit
-    """Flock radius above which the episode terminates as a violation, px (30)."""
-    shepherd_distance_penalty: float = _EP.shepherd_distance_penalty
-    """Shepherd distance to the sheep centre above which a decision is penalized, px (50)."""
-    shepherd_distance_limit: float = _EP.shepherd_distance_limit
-    """Shepherd distance above which the episode terminates as a violation, px (60)."""
     violation_penalty: float = -10.0
     """Per decision and per exceeded penalty threshold (not in the paper: chosen, about 2-3x the
     largest per-decision moving reward, which is ~6-12 with sheep at <= 12.5 px/s)."""
@@ -77,24 +72,10 @@ class RewardParams:
     """Every sheep inside the goal circle: the episode ends in success (chosen)."""
 
     def __post_init__(self) -> None:
-        for name in ("d_min", "forward_scale", "backward_scale", "small_scale", "flock_radius_penalty",
-                     "flock_radius_limit", "shepherd_distance_penalty", "shepherd_distance_limit"):
+        for name in ("d_min", "forward_scale", "backward_scale", "small_scale"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
                 raise ValueError(f"RewardParams.{name} must be positive and finite, got {value}")
-        if self.flock_radius_limit < self.flock_radius_penalty:
-            raise ValueError(f"flock_radius_limit {self.flock_radius_limit} < flock_radius_penalty {self.flock_radius_penalty}")
-        if self.shepherd_distance_limit < self.shepherd_distance_penalty:
-            raise ValueError(f"shepherd_distance_limit {self.shepherd_distance_limit} < "
-                             f"shepherd_distance_penalty {self.shepherd_distance_penalty}")
-
-    @staticmethod
-    def from_episode(episode: EpisodeParams, **overrides) -> "RewardParams":
-        """Thresholds taken from the simulator's EpisodeParams (one set of constants), plus overrides."""
-        return RewardParams(flock_radius_penalty=episode.flock_radius_penalty,
-                            flock_radius_limit=episode.flock_radius_limit,
-                            shepherd_distance_penalty=episode.shepherd_distance_penalty,
-                            shepherd_distance_limit=episode.shepherd_distance_limit, **overrides)
 
 
 class MoveReward(NamedTuple):
@@ -187,17 +168,19 @@ class Violation(NamedTuple):
 
     reward: np.ndarray  # penalties of this decision (<= 0)
     terminate: np.ndarray  # bool: a termination limit is exceeded
-    radius_over: np.ndarray  # bool: flock radius > flock_radius_penalty
-    distance_over: np.ndarray  # bool: shepherd distance > shepherd_distance_penalty
+    radius_over: np.ndarray  # bool: flock radius > episode.flock_radius_penalty
+    distance_over: np.ndarray  # bool: shepherd distance > episode.shepherd_distance_penalty
 
 
-def violation(flock_radius, shepherd_distance, params: RewardParams = RewardParams()) -> Violation:
-    """Violation reward from the flock radius ``(B,)`` and shepherd-centre distance ``(B,)``, px."""
+def violation(flock_radius, shepherd_distance, params: RewardParams = RewardParams(),
+              episode: EpisodeParams = EpisodeParams()) -> Violation:
+    """Violation reward from the flock radius ``(B,)`` and shepherd-centre distance ``(B,)``, px,
+    against the thresholds of ``episode``."""
     radius = np.asarray(flock_radius, dtype=np.float64)
     dist = np.asarray(shepherd_distance, dtype=np.float64)
-    radius_over = radius > params.flock_radius_penalty
-    distance_over = dist > params.shepherd_distance_penalty
-    terminate = (radius > params.flock_radius_limit) | (dist > params.shepherd_distance_limit)
+    radius_over = radius > episode.flock_radius_penalty
+    distance_over = dist > episode.shepherd_distance_penalty
+    terminate = (radius > episode.flock_radius_limit) | (dist > episode.shepherd_distance_limit)
     reward = np.where(terminate, params.termination_penalty, threshold_penalties(radius_over, distance_over, params))
     return Violation(reward, terminate, radius_over, distance_over)
 
@@ -207,10 +190,12 @@ def threshold_penalties(radius_over, distance_over, params: RewardParams = Rewar
     return params.violation_penalty * (np.asarray(radius_over, dtype=np.float64) + np.asarray(distance_over))
 
 
-def flock_violation(sheep_pos, shepherd_pos, params: RewardParams = RewardParams()) -> Violation:
+def flock_violation(sheep_pos, shepherd_pos, params: RewardParams = RewardParams(),
+                    episode: EpisodeParams = EpisodeParams()) -> Violation:
     """:func:`violation` from positions: ``sheep_pos (B, N, 2)``, ``shepherd_pos (B, 2)``, px."""
     centre, radius = flock_circle(sheep_pos)
-    return violation(radius, np.linalg.norm(np.asarray(shepherd_pos, dtype=np.float64) - centre, axis=-1), params)
+    return violation(radius, np.linalg.norm(np.asarray(shepherd_pos, dtype=np.float64) - centre, axis=-1), params,
+                     episode)
 
 
 def goal_reached(sheep_pos, goal, goal_radius) -> np.ndarray:
@@ -237,15 +222,17 @@ class DecisionReward(NamedTuple):
 
 
 def decision_reward(move: MoveReward | np.ndarray, sheep_pos, shepherd_pos, goal, goal_radius,
-                    params: RewardParams = RewardParams()) -> DecisionReward:
+                    params: RewardParams = RewardParams(),
+                    episode: EpisodeParams = EpisodeParams()) -> DecisionReward:
     """Combine a moving reward (a :class:`MoveReward` or an ``r_move (B,)`` array, e.g. the
-    pixel variant) with the violation and goal rewards of the new state (positions in px).
+    pixel variant) with the violation (thresholds of ``episode``) and goal rewards of the new
+    state (positions in px).
 
     Success takes precedence (as in ``herd_sim.episode``): when every sheep is in the goal the
     decision gets no violation reward and ``violation.terminate`` is cleared."""
     r_move = move.r_move if isinstance(move, MoveReward) else np.asarray(move, dtype=np.float64)
     reached = goal_reached(sheep_pos, goal, goal_radius)
-    vio = flock_violation(sheep_pos, shepherd_pos, params)
+    vio = flock_violation(sheep_pos, shepherd_pos, params, episode)
     vio = vio._replace(reward=np.where(reached, 0.0, vio.reward), terminate=vio.terminate & ~reached)
     total = r_move + vio.reward + goal_reward(reached, params)
     return DecisionReward(total, move, vio, reached, reached | vio.terminate)

@@ -5,7 +5,7 @@ Its own evaluations use 16 held-out seeds per scene, too few to tell nearby snap
 (one episode is 6 points of success rate), so picking "the best" from them mostly picks noise.
 
 ``snapshots score <run> --from-decisions N`` evaluates each snapshot with the same evaluator and
-conditions as the test evaluation (``herd_baselines evaluate``: fear 15, 5,000 steps) on its own
+conditions as the test evaluation (``herd_sim evaluate``: fear 15, 5,000 steps) on its own
 block of held-out seeds (default 2,000,000..; disjoint from the trainer's 1,000,000.. and the test
 seeds 0-199) and appends to ``<run>/snapshots/scores.csv``; already scored snapshots are skipped,
 so an interrupted scoring resumes.
@@ -13,7 +13,7 @@ so an interrupted scoring resumes.
 ``snapshots ensemble <run> --top K --out FILE`` writes the K best-scored snapshots (``--ranking
 training``: best in the trainer's own ``eval.csv``) as one ensemble model file (mean of their Q-values, :class:`herd_policy.network.QEnsemble`);
 ``--members A.pt B.pt ...`` names the members instead. An ensemble should then be judged on seeds
-that did not choose its members (``herd_baselines evaluate --seed`` with yet another block).
+that did not choose its members (``herd_sim evaluate --seed`` with yet another block).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def _same_condition(row: dict, cond: dict) -> bool:
 def score(run: Path, from_decisions: int, episodes: int, seed: int, max_steps: int, fear: float,
           scenarios: list[str], workers: int, log=print) -> list[dict]:
     """Evaluate the unscored snapshots; returns every score row of this condition."""
-    from herd_baselines.evaluate import evaluate, summarize
+    from herd_sim.evaluate import evaluate, summarize
 
     cond = _condition(seed, episodes, max_steps, fear, scenarios)
     done = {r["file"] for r in read_scores(run) if _same_condition(r, cond)}

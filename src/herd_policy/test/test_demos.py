@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 
-from herd_policy.demos import DemoConfig, collect_demos, expert_agreement, intervening, mix
+from herd_policy.demos import DemoConfig, collect_demos, expert_agreement, mix
 from herd_policy.env import HerdVecEnv
 from herd_policy.expert import SnappedRule
-from herd_policy.handover import Handover
 from herd_policy.replay import PrioritizedReplay, ReplayConfig
 from herd_sim.control import observe
 from herd_sim.params import SimConfig
@@ -18,23 +17,9 @@ def test_demo_config_validation():
     assert not DemoConfig().enabled and DemoConfig(expert="complex").enabled
     for bad in ({"expert": 3}, {"decisions": -1}, {"expert": "complex", "decisions": 0},
                 {"batch_fraction": 1.0}, {"batch_fraction": -0.1}, {"pretrain_updates": 1.5},
-                {"intervene": True}, {"expert": "complex", "intervene": "yes"},
-                {"expert": "complex", "intervene": True, "intervene_params": {"rule": "simple"}},
-                {"expert": "complex", "intervene": True, "intervene_params": {"exit_radius": 99.0}},
-                {"expert": "complex", "intervene": True, "intervene_params": {"no_such_threshold": 1}}):
+                {"expert": "no-such-rule"}):
         with pytest.raises(ValueError):
             DemoConfig(**bad)
-    hp = DemoConfig(expert="simple", intervene=True, intervene_params={"stall_decisions": 7}).handover_params()
-    assert hp.rule == "simple" and hp.stall_decisions == 7 and hp.enter_radius == 30.0
-
-
-def test_intervening_hands_a_split_flock_to_the_expert():
-    env = HerdVecEnv(2, SIM, seed=3)
-    handovers = [Handover() for _ in range(2)]
-    assert not intervening(env, handovers).any()  # a compact flock at the start
-    env.sim.state.sheep_pos[1, 0] += 40.0  # one sheep 40 px away: radius past the 30 px limit
-    assert intervening(env, handovers).tolist() == [False, True]
-    assert handovers[1].reason == "limit"
 
 
 def test_collect_stores_the_experts_decisions_in_the_training_environment():
@@ -77,19 +62,6 @@ def test_mix_concatenates_agent_first_and_flags_demonstrations():
     assert mix(b, None).label.tolist() == (7 - b.action).tolist()
     with pytest.raises(ValueError):
         mix(None, None)
-
-
-def test_mix_carries_n_step_discounts_and_refuses_to_mix_one_and_n_step_rows():
-    obs = np.random.default_rng(0).integers(0, 255, size=(8, 4, 84, 84), dtype=np.uint8)
-    nstep = PrioritizedReplay(ReplayConfig(capacity=64, n_step=3), rng=1)
-    nstep.add(obs, np.arange(8), np.ones(8), obs, np.zeros(8, bool))
-    a, d = nstep.sample(5, gamma=0.9), nstep.sample(3, gamma=0.9)
-    assert mix(a, d).discount.tolist() == pytest.approx(a.discount.tolist() + d.discount.tolist())
-    one = PrioritizedReplay(ReplayConfig(capacity=64), rng=1)
-    one.add(obs, np.arange(8), np.ones(8), obs, np.zeros(8, bool))
-    assert mix(one.sample(4), None).discount is None
-    with pytest.raises(ValueError, match="n_step"):
-        mix(a, one.sample(3))
 
 
 def test_expert_agreement():

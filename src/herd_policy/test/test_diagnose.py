@@ -20,7 +20,7 @@ def test_agreement_table_by_hand():
 
 
 def test_a_model_run_yields_one_row_per_decision(tiny_model):
-    from herd_baselines.evaluate import build_config
+    from herd_sim.evaluate import build_config
 
     cfg = build_config(200, 15.0, 3)
     results, decisions = trace(str(tiny_model), "open", [0, 1], cfg)

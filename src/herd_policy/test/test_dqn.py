@@ -37,27 +37,6 @@ def test_double_dqn_target_by_hand():
     assert y.tolist() == pytest.approx([1.0 + 0.99 * 1.5, -1.0, 0.5 + 0.99 * 2.0])
 
 
-def test_per_row_discounts_of_n_step_returns_replace_gamma():
-    online, target = linear(ONLINE), linear(TARGET)
-    discount = torch.tensor([0.5, 0.25, 0.125])  # gamma^k of rows summing k rewards
-    y = double_dqn_target(online, target, BATCH["reward"], BATCH["next_obs"], BATCH["terminated"], discount)
-    assert y.tolist() == pytest.approx([1.0 + 0.5 * 1.5, -1.0, 0.5 + 0.125 * 2.0])
-
-
-def test_learner_uses_a_batchs_discount_and_gamma_without_one():
-    rng = np.random.default_rng(0)
-    obs = rng.integers(0, 255, size=(4, 4, 84, 84), dtype=np.uint8)
-    batch = ReplayBatch(obs, np.arange(4), np.ones(4, np.float32), obs, np.zeros(4, np.float32),
-                        np.ones(4, np.float32), np.arange(4), 1.0)
-    td = {}
-    for name, disc in (("none", None), ("gamma", np.full(4, 0.99, np.float32)), ("zero", np.zeros(4, np.float32))):
-        learner = Learner(None, LearnerConfig(seed=3, target_sync=1000))
-        td[name] = learner.update(batch._replace(discount=disc))["td"]
-    assert np.allclose(td["none"], td["gamma"], atol=1e-5)
-    q = td["zero"] - 1.0  # with discount 0 the target is the reward alone: td = 1 - Q(s, a)
-    assert not np.allclose(td["none"], td["zero"]) and np.allclose(td["zero"], 1.0 + q, atol=1e-6)
-
-
 def test_double_dqn_loss_and_td_by_hand():
     online, target = linear(ONLINE), linear(TARGET)
     loss, td = double_dqn_loss(online, target, gamma=0.99, huber_delta=1.0, **BATCH)
@@ -135,19 +114,6 @@ def test_learner_state_dict_round_trip_and_channels_last():
     assert act.tolist() == np.argmax(b.q_values(obs), axis=1).tolist()
 
 
-def test_margin_loss_by_hand():
-    from herd_policy.dqn import margin_loss
-
-    q = torch.tensor([[1.0, 0.0, 0.0], [1.0, 0.5, 0.0], [0.0, 0.0, 0.0]])
-    a = torch.tensor([0, 0, 2])
-    # row 0: expert leads by 1 >= margin 0.8 -> 0; row 1: max(1, 0.5 + 0.8, 0.8) - 1 = 0.3;
-    # row 2: all tie -> margin 0.8. Row 2 is not a demonstration.
-    demo = torch.tensor([1.0, 1.0, 0.0])
-    assert float(margin_loss(q, a, demo, 0.8)) == pytest.approx((0.0 + 0.3) / 2)
-    assert float(margin_loss(q, a, torch.ones(3), 0.8)) == pytest.approx((0.0 + 0.3 + 0.8) / 3)
-    assert float(margin_loss(q, a, torch.zeros(3), 0.8)) == 0.0
-
-
 def test_softmax_loss_by_hand():
     from herd_policy.dqn import softmax_loss
 
@@ -159,9 +125,9 @@ def test_softmax_loss_by_hand():
     assert float(softmax_loss(q, a, torch.zeros(2), 2.0)) == 0.0
 
 
-@pytest.mark.parametrize("supervised", ["margin", "softmax"])
-def test_supervised_term_teaches_the_experts_action(supervised):
-    """Repeated updates on one demonstration batch make the expert's actions the greedy ones."""
+def test_supervised_term_teaches_the_experts_action():
+    """Repeated updates on one demonstration batch make the expert's actions the greedy ones
+    (with the default supervised loss, the softmax cross-entropy)."""
     from herd_policy.demos import MixedBatch
 
     rng = np.random.default_rng(0)
@@ -169,7 +135,7 @@ def test_supervised_term_teaches_the_experts_action(supervised):
     expert = rng.integers(0, 8, size=16)
     batch = MixedBatch(obs, expert, np.zeros(16, np.float32), obs, np.ones(16, np.float32),
                        np.ones(16, np.float32), expert.astype(np.int64), 0)
-    learner = Learner(None, LearnerConfig(supervised=supervised, margin_weight=10.0, lr=1e-3, seed=1))
+    learner = Learner(None, LearnerConfig(margin_weight=10.0, lr=1e-3, seed=1))
     first = learner.update(batch)["supervised"]
     for _ in range(60):
         last = learner.update(batch)["supervised"]
@@ -179,48 +145,25 @@ def test_supervised_term_teaches_the_experts_action(supervised):
     assert learner.update(batch._replace(label=np.full(16, -1)))["supervised"] == 0.0
 
 
-@pytest.mark.parametrize("td_weight", [1.0, 0.0])
-def test_labels_teach_even_when_the_taken_action_differs(td_weight):
-    """DAgger rows: the learner took action 0, the expert says 5; the label is what is taught
-    (with the TD term, and without it: imitation only)."""
+def test_labels_teach_even_when_the_taken_action_differs():
+    """Expert-labelled agent rows (``label_agent``): the learner took action 0, the expert says
+    5; the label is what is taught."""
     from herd_policy.demos import MixedBatch
 
     rng = np.random.default_rng(2)
     obs = rng.integers(0, 255, size=(8, 4, 84, 84), dtype=np.uint8)
     batch = MixedBatch(obs, np.zeros(8, np.int64), np.zeros(8, np.float32), obs, np.ones(8, np.float32),
                        np.ones(8, np.float32), np.full(8, 5, np.int64), 8)
-    learner = Learner(None, LearnerConfig(supervised="softmax", margin_weight=10.0, lr=1e-3, seed=3,
-                                          td_weight=td_weight))
+    learner = Learner(None, LearnerConfig(margin_weight=10.0, lr=1e-3, seed=3))
     for _ in range(40):
         learner.update(batch)
     assert np.all(np.argmax(learner.q_values(obs), axis=1) == 5)
 
 
-def test_learner_config_rejects_unknown_supervised_loss():
-    with pytest.raises(ValueError, match="supervised"):
-        LearnerConfig(supervised="hinge")
+def test_the_supervised_loss_is_the_softmax_and_others_are_refused():
+    assert LearnerConfig().supervised == "softmax"
+    for bad in ("hinge", "margin"):  # DQfD's margin loss left main after commit d7f5dfe
+        with pytest.raises(ValueError, match="supervised"):
+            LearnerConfig(supervised=bad)
     with pytest.raises(ValueError, match="temperature"):
         LearnerConfig(temperature=0.0)
-
-
-def test_td_weight_scales_the_q_learning_term_only():
-    """loss = td_weight * TD + margin_weight * supervised: at td_weight 0 only the labels teach."""
-    from herd_policy.demos import MixedBatch
-
-    rng = np.random.default_rng(4)
-    obs = rng.integers(0, 255, size=(8, 4, 84, 84), dtype=np.uint8)
-    batch = MixedBatch(obs, np.zeros(8, np.int64), np.full(8, 50.0, np.float32), obs, np.zeros(8, np.float32),
-                       np.ones(8, np.float32), np.full(8, 5, np.int64), 8)
-    losses = {}
-    for w in (1.0, 0.25, 0.0):
-        out = Learner(None, LearnerConfig(supervised="softmax", margin_weight=2.0, td_weight=w, seed=5)).update(batch)
-        losses[w] = out["loss"] - 2.0 * out["supervised"]  # the TD part, scaled
-        if w > 0:
-            assert np.all(np.abs(out["td"]) > 10)  # TD errors (and priorities) are reported unweighted
-        else:
-            assert np.all(out["td"] == 0.0)  # imitation only: no TD computed
-    assert losses[0.0] == pytest.approx(0.0, abs=1e-5)
-    assert losses[0.25] == pytest.approx(0.25 * losses[1.0], rel=1e-4)
-    for bad in (-0.1, float("nan"), float("inf")):
-        with pytest.raises(ValueError, match="td_weight"):
-            LearnerConfig(td_weight=bad)

@@ -1,4 +1,4 @@
-"""`herd_baselines evaluate --controller dqn`: the model file and the acting epsilon reach the
+"""`herd_sim evaluate --controller dqn`: the model file and the acting epsilon reach the
 controller, and bad values are refused before anything runs."""
 
 import csv
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from herd_baselines.evaluate import main
+from herd_sim.evaluate import main
 from herd_policy.controller import DQNController
 from herd_policy.env import EnvConfig
 from herd_policy.model import save_model

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from herd_baselines.evaluate import main
-from herd_baselines.registry import make_controller
+from herd_sim.evaluate import main
+from herd_sim.controllers import make_controller
 from herd_policy.env import EnvConfig
 from herd_policy.fallback import DQNWithFallback, FallbackParams
 from herd_policy.model import save_model
@@ -135,7 +135,7 @@ def test_a_broken_observation_gets_zero_force(scene, caplog):
 def test_the_shipped_yaml_is_the_defaults():
     from pathlib import Path
 
-    from herd_baselines.params import load_params
+    from herd_sim.controllers import load_params
 
     path = Path(__file__).resolve().parents[1] / "config" / "fallback.yaml"
     assert load_params(FallbackParams, path) == FallbackParams()
@@ -167,40 +167,5 @@ def test_the_cli_runs_it_with_the_model_and_records_its_parameters(tmp_path):
     rows = list(csv.DictReader(open(out / "episodes.csv")))
     assert [(r["controller"], r["steps"]) for r in rows] == [("dqn", "20"), ("dqn-fallback", "20")]
     used = json.loads((out / "summary.json").read_text())["controller_params"]["dqn-fallback"]
-    assert used["rule"] == "simple" and used["enter_radius"] == 30.0 and used["stall_decisions"] == 50
+    assert used["rule"] == "simple" and used["enter_radius"] is None and used["stall_decisions"] == 50
     assert used["model"].endswith("m.pt")
-
-
-def test_a_recovery_model_recovers_instead_of_the_rule_and_sees_every_frame(scene, tmp_path):
-    from herd_policy.controller import DQNController
-
-    spec, sim = scene
-    torch.manual_seed(1)
-    model = save_model(tmp_path / "recovery.pt", QNetwork(), EnvConfig(), {"regime": "test"}, "abc", 1)
-    ctrl = DQNWithFallback(dqn=RecordingDQN(), stall_decisions=0, recovery_model=str(model))
-    reference = DQNController(model=str(model))  # the same network, acting on every frame alone
-    ctrl.reset(spec.scene.world, sim, seed=2)
-    reference.reset(spec.scene.world, sim, seed=2)
-    centre = spec.initial.sheep_pos[0].mean(axis=0)
-    shepherd = centre + [0.0, -20.0]
-    for radius, who in [(10.0, "dqn"), (12.0, "dqn"), (35.0, "fallback"), (28.0, "fallback"), (20.0, "dqn")]:
-        obs = _obs(spec, _flock(centre, radius), shepherd)
-        force = ctrl.act(obs)
-        reference.act(obs)
-        assert ctrl.mode == who
-        if who == "fallback":  # the recovery network's Q-values on its own, current frame stack
-            assert np.array_equal(ctrl.recovery.last_q, reference.last_q)
-            assert not np.array_equal(force, RecordingDQN.FORCE)
-        else:
-            assert np.array_equal(force, RecordingDQN.FORCE)
-    assert ctrl.mode_counts == {"dqn": 3, "fallback": 2, "limit": 2}
-    broken = _flock(centre, 5.0)
-    broken[0, 1] = np.nan
-    assert np.array_equal(ctrl.act(_obs(spec, broken, shepherd)), np.zeros(2))
-
-
-def test_a_missing_recovery_model_is_named():
-    with pytest.raises(ValueError, match="no_such_recovery.pt"):  # ModelError, naming the file
-        DQNWithFallback(dqn=RecordingDQN(), recovery_model="/nonexistent/no_such_recovery.pt")
-    with pytest.raises(ValueError, match="recovery_model"):
-        FallbackParams(recovery_model=3)

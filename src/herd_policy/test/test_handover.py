@@ -1,5 +1,4 @@
-"""The hand-over watchdog: who acts, decision by decision (shared by dqn-fallback and training
-with interventions)."""
+"""The hand-over watchdog of dqn-fallback: who acts, decision by decision."""
 
 import math
 
@@ -42,3 +41,17 @@ def test_bad_thresholds_are_refused():
                 {"stall_progress": math.nan}):
         with pytest.raises(ValueError):
             FallbackParams(**bad)
+
+
+def test_unset_thresholds_are_the_episodes_violation_thresholds():
+    """FallbackParams holds no copy of 25/30/50/60 px: the hand-over reads the episode's."""
+    from herd_sim.params import EpisodeParams
+
+    h = Handover(FallbackParams(stall_decisions=0))
+    assert (h.enter_radius, h.enter_distance, h.exit_radius, h.exit_distance) == (30.0, 60.0, 25.0, 50.0)
+    tight = EpisodeParams(flock_radius_penalty=15.0, flock_radius_limit=20.0)
+    h = Handover(FallbackParams(stall_decisions=0), tight)
+    assert h.update(21.0, 10.0, 100.0) == "fallback"  # past the episode's own 20 px limit
+    assert h.update(16.0, 10.0, 100.0) == "fallback" and h.update(14.0, 10.0, 100.0) == "dqn"
+    with pytest.raises(ValueError, match="exit thresholds"):
+        Handover(FallbackParams(exit_radius=25.0), tight)  # a given exit above the episode's limit

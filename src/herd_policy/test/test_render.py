@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from herd_policy.render import (BACKGROUND, FRAME, GOAL, OBSTACLE, OUTSIDE, SHEEP, SHEEP_DOT, SHEEP_MODES, SHEPHERD, SUBGOAL,
+from herd_policy.render import (BACKGROUND, FRAME, GOAL, OBSTACLE, OUTSIDE, SHEEP, SHEEP_MODES, SHEPHERD, SUBGOAL,
                                 FrameStack, StaticLayer, flock_circle, render, render_batch)
 from herd_sim.geometry import rectangle
 from herd_sim.scenarios import make_scene
@@ -92,17 +92,6 @@ def test_pixel_mode_squares_and_border_marks(open_layer):
     assert values(f)[SHEEP] == 9 + 6
 
 
-def test_circle_plus_pixels_draws_the_circle_and_each_sheep_over_it(open_layer):
-    sheep = np.array([[90.5, 110.5], [100.5, 250.0 - 0.5]])  # as above: one inside, one far up
-    both = render(open_layer, S, sheep, OPEN.goal, sheep_mode="circle+pixels")
-    circle = render(open_layer, S, sheep, OPEN.goal)
-    assert np.all(both[31:34, 31:34] == SHEEP_DOT) and np.all(both[0:2, 41:44] == SHEEP_DOT)
-    assert values(both)[SHEEP_DOT] == 9 + 6
-    # Every other pixel is the circle view's: the ring survives wherever no square covers it.
-    dot = both == SHEEP_DOT
-    assert np.array_equal(both[~dot], circle[~dot]) and (both == SHEEP).sum() > 20
-
-
 def test_obstacle_pixels_exact_for_axis_aligned_box():
     layer = StaticLayer.from_world(BOX)
     f = render(layer, S, FAR_SHEEP, BOX.goal)
@@ -162,7 +151,7 @@ def test_sheep_always_visible_fuzz(open_layer):
         sheep = rng.uniform(1, 249, size=(1, 1, 2)) + rng.normal(0, 8, size=(1, 4, 2))
         for mode in SHEEP_MODES:
             f = render_batch(open_layer, shepherd, sheep, OPEN.goal[None], sheep_mode=mode)
-            assert ((f == SHEEP) | (f == SHEEP_DOT)).any()
+            assert (f == SHEEP).any()
 
 
 def test_bad_inputs_raise(open_layer):

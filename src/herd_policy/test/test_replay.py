@@ -168,6 +168,24 @@ def test_state_dict_round_trip(tmp_path):
         small(capacity=31).load_state_dict(buf.state_dict())
 
 
+def test_files_of_the_removed_n_step_option_load_at_one_step_only(tmp_path):
+    """Replay files written up to commit d7f5dfe carry ``n_step`` (and n-step links): a 1-step
+    buffer's file resumes, an n-step one is refused by name."""
+    buf = small(capacity=30)
+    fill(buf, 12, np.random.default_rng(4))
+    state = buf.state_dict()
+    for n_step in (1, 3):
+        config = {**state["meta"]["config"], "n_step": n_step}
+        old = {**state, "succ": np.full(30, -1), "meta": {**state["meta"], "config": config}}
+        clone = small(capacity=30)
+        if n_step == 1:
+            clone.load_state_dict(old)
+            assert clone.added == buf.added and np.array_equal(clone.tree.tree, buf.tree.tree)
+        else:
+            with pytest.raises(ValueError, match="n_step=3"):
+                clone.load_state_dict(old)
+
+
 def test_default_memory_budget():
     cfg = ReplayConfig()
     assert cfg.capacity == 20_000 and cfg.alpha == 0.6 and (cfg.beta_start, cfg.beta_end) == (0.4, 1.0)

@@ -1,3 +1,4 @@
+import dataclasses
 """Algorithm 1 branch by branch with hand-computed numbers, and the other reward parts."""
 
 import numpy as np
@@ -120,13 +121,18 @@ def test_decision_reward_combines_parts():
     assert d.violation.terminate.tolist() == [False, False, True]
 
 
-def test_params_follow_the_simulator_thresholds():
+def test_the_violation_thresholds_are_the_simulators_episode_parameters():
+    """One home: RewardParams has no thresholds; the reward reads the episode's, so a YAML value
+    for them changes the reward and the simulator's termination alike."""
+    assert not {"flock_radius_penalty", "flock_radius_limit", "shepherd_distance_penalty",
+                "shepherd_distance_limit"} & {f.name for f in dataclasses.fields(RewardParams)}
     ep = EpisodeParams()
-    p = RewardParams()
-    assert (p.flock_radius_penalty, p.flock_radius_limit, p.shepherd_distance_penalty, p.shepherd_distance_limit) == \
-        (ep.flock_radius_penalty, ep.flock_radius_limit, ep.shepherd_distance_penalty, ep.shepherd_distance_limit) == \
-        (25.0, 30.0, 50.0, 60.0)
-    q = RewardParams.from_episode(EpisodeParams(flock_radius_penalty=20.0, flock_radius_limit=28.0), goal_reward=10.0)
-    assert q.flock_radius_penalty == 20.0 and q.flock_radius_limit == 28.0 and q.goal_reward == 10.0
+    assert (ep.flock_radius_penalty, ep.flock_radius_limit, ep.shepherd_distance_penalty,
+            ep.shepherd_distance_limit) == (25.0, 30.0, 50.0, 60.0)
+    radius, dist = np.array([22.0, 27.0]), np.array([10.0, 10.0])
+    assert violation(radius, dist).reward.tolist() == [0.0, -10.0]
+    tight = EpisodeParams(flock_radius_penalty=20.0, flock_radius_limit=26.0)
+    v = violation(radius, dist, episode=tight)
+    assert v.reward.tolist() == [-10.0, -50.0] and v.terminate.tolist() == [False, True]
     with pytest.raises(ValueError, match="flock_radius_limit"):
-        RewardParams(flock_radius_limit=20.0)
+        EpisodeParams(flock_radius_limit=20.0)

@@ -1,7 +1,8 @@
 """``ros2 run herd_sim bringup``: start the stack as separate processes, run, report, shut down.
 
 With no ``ros2 launch`` here, this is the one command that starts the simulator, a controller
-(``dqn`` | ``simple`` | ``complex`` | ``strombom``), optionally the planner and the MCAP
+(any installed name: ``herd_sim.controllers``, hosted by ``ros2 run herd_sim controller NAME``),
+optionally the planner and the MCAP
 recorder, each as its own process resolved through the ament index exactly like ``ros2 run``
 (``<prefix>/lib/<pkg>/<exe>``). It prints one row per finished episode (from the simulator's
 ``episode`` topic), waits for the simulator to finish its episodes, then stops every process
@@ -23,14 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
+from herd_sim import topics
 from herd_sim.bag.topics import select_topics
-
-CONTROLLERS = {
-    "dqn": ("herd_policy", "policy"),
-    "simple": ("herd_baselines", "simple_rule"),
-    "complex": ("herd_baselines", "complex_rule"),
-    "strombom": ("herd_baselines", "strombom"),
-}
 
 
 RECORDER_NODE = "record"
@@ -139,7 +134,7 @@ def _wait_until_recorded(node, stack: Stack, timeout_s: float) -> list[str]:
                             {i.node_name for i in node.get_subscriptions_info_by_topic(name)})
                      for name, _ in node.get_topic_names_and_types()}
         missing = unrecorded_topics(endpoints)
-        missing += [f"(the controller's {t})" for t in ("shepherd/force", "subgoal") if node.count_publishers(t) == 0]
+        missing += [f"(the controller's {t})" for t in (topics.FORCE, topics.SUBGOAL) if node.count_publishers(t) == 0]
         if not missing or time.monotonic() > end or stack.failed():
             return missing
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -147,7 +142,6 @@ def _wait_until_recorded(node, stack: Stack, timeout_s: float) -> list[str]:
 
 def run(args) -> int:
     import rclpy
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
     from diagnostic_msgs.msg import DiagnosticStatus
     from nav_msgs.msg import Odometry
@@ -161,21 +155,17 @@ def run(args) -> int:
     if args.domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(args.domain_id)
     domain = int(env.get("ROS_DOMAIN_ID", "0"))
-    pkg, exe = CONTROLLERS[args.controller]
-    argv_sim = [executable("herd_sim", "simulator")] + ros_args({
-        "scenario": args.scenario, "seed": args.seed, "episodes": args.episodes, "mode": args.mode,
-        "max_steps": args.max_steps, "n_sheep": args.n_sheep, "fear": args.fear,
-        # State subscribers to wait for: the controller, this bring-up node, and the recorder.
-        "min_subscribers": 3 if args.record else 2, "shutdown_when_done": True})
-    controller_params = {"use_sim_time": False}
-    if args.controller == "dqn" and args.model:
-        controller_params["model"] = str(Path(args.model).resolve())
-    if args.controller == "dqn" and args.fallback:
-        controller_params["fallback"] = args.fallback
-    argv_ctl = [executable(pkg, exe)] + ros_args(controller_params)
+    sim_params = {"scenario": args.scenario, "seed": args.seed, "episodes": args.episodes, "mode": args.mode,
+                  # State subscribers to wait for: the controller, this bring-up node, and the recorder.
+                  "min_subscribers": 3 if args.record else 2, "shutdown_when_done": True}
+    # Only what was given: unset options leave the simulator's own (its config's) values.
+    sim_params.update({k: v for k, v in (("max_steps", args.max_steps), ("n_sheep", args.n_sheep),
+                                         ("fear", args.fear), ("config", args.sim_config)) if v is not None})
+    argv_sim = [executable("herd_sim", "simulator")] + ros_args(sim_params)
+    argv_ctl = [executable("herd_sim", "controller"), args.controller] + ros_args(controller_parameters(args))
     stack = Stack(out, env)
     rclpy.init(domain_id=domain)
-    node = rclpy.create_node("bringup", namespace="herd")
+    node = rclpy.create_node("bringup", namespace=topics.NAMESPACE)
     finished: list[dict] = []
     traces: dict[int, dict] = {}
     current = {"episode": None}
@@ -203,10 +193,9 @@ def run(args) -> int:
         if ep is not None:
             traces[ep]["shepherd"].append([msg.pose.pose.position.x, msg.pose.pose.position.y])
 
-    events = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    node.create_subscription(DiagnosticStatus, "episode", on_episode, events)
-    node.create_subscription(PointCloud2, "sheep/state", on_state, 100)
-    node.create_subscription(Odometry, "shepherd/odom", on_odom, 100)
+    node.create_subscription(DiagnosticStatus, topics.EPISODE, on_episode, topics.events())
+    node.create_subscription(PointCloud2, topics.SHEEP_STATE, on_state, 100)
+    node.create_subscription(Odometry, topics.SHEPHERD_ODOM, on_odom, 100)
     status = 0
     interrupted = {"flag": False}
 
@@ -290,19 +279,44 @@ def _pictures(args, finished, traces, out: Path) -> None:
                                     f"in {v['steps']} steps")
 
 
+def controller_parameters(args) -> dict:
+    """The controller node's ROS parameters from the command line: ``--model``, ``--fallback``
+    and every ``--param NAME:=VALUE`` (a node refuses a parameter it does not declare)."""
+    params: dict = {"use_sim_time": False}
+    if args.model:
+        params["model"] = str(Path(args.model).resolve())
+    if args.fallback:
+        params["fallback"] = args.fallback
+    for item in args.param:
+        name, sep, value = item.partition(":=")
+        if not sep or not name:
+            raise BringupError(f"--param takes NAME:=VALUE, got {item!r}")
+        params[name] = value
+    return params
+
+
 def main(argv=None) -> int:
+    from herd_sim.controllers import available
+
+    installed = available()
     ap = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--controller", choices=sorted(CONTROLLERS), default="dqn")
-    ap.add_argument("--model", default=None, help="dqn: model file (default: the policy node's shipped model)")
+    ap.add_argument("--controller", choices=installed, default="dqn" if "dqn" in installed else None,
+                    required="dqn" not in installed, help="an installed controller (default: dqn)")
+    ap.add_argument("--model", default=None,
+                    help="the controller node's model parameter (the policy node's default: its shipped model)")
     ap.add_argument("--fallback", default="", metavar="RULE",
-                    help="dqn: a rule (e.g. simple) that takes over past a termination limit (default: none)")
+                    help="the policy node's fallback parameter: a rule (e.g. simple) that takes over past a "
+                         "termination limit (default: none)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="any other parameter of the controller node (repeatable)")
     ap.add_argument("--scenario", default="filter-1")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episodes", type=int, default=1)
     ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
-    ap.add_argument("--max-steps", type=int, default=5000)
-    ap.add_argument("--n-sheep", type=int, default=3)
-    ap.add_argument("--fear", type=float, default=-1.0, help="fear coefficient (-1 = config)")
+    ap.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the sim config's)")
+    ap.add_argument("--n-sheep", type=int, default=None, help="sheep per episode (default: the sim config's)")
+    ap.add_argument("--fear", type=float, default=None, help="fear coefficient, fixed (default: the sim config's)")
+    ap.add_argument("--sim-config", default=None, help="herd_sim YAML of the simulator (default: its defaults)")
     ap.add_argument("--record", default=None, help="record every herd topic to this .mcap file")
     ap.add_argument("--planner", action="store_true", help="also start the planner node (GetPlan service)")
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for the stack (default: inherited)")
@@ -312,8 +326,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
-    if args.fallback and args.controller != "dqn":
-        ap.error("--fallback applies to the dqn controller only")
     try:
         return run(args)
     except BringupError as err:

@@ -152,12 +152,16 @@ class EpisodeParams:
     """Simulation steps per shepherd decision (the action repeats for these frames)."""
     violations: bool = False
     """Apply the paper's violation termination (training); evaluation runs without it."""
+    # The violation thresholds' one home: the simulator's termination, the learned shepherd's
+    # reward, its hand-over watchdog's defaults and its diagnosis all read these.
     flock_radius_penalty: float = 25.0
     """px: flock radius (max distance to the sheep centre) above which training penalizes."""
     flock_radius_limit: float = 30.0
     """px: flock radius above which the episode ends as a violation (when violations is on)."""
     shepherd_distance_penalty: float = 50.0
+    """px: shepherd distance to the sheep centre above which training penalizes."""
     shepherd_distance_limit: float = 60.0
+    """px: shepherd distance above which the episode ends as a violation (when violations is on)."""
     violation_patience: int = 0
     """Steps a crossed limit may last before the episode ends as a violation (0: at once, the
     paper's rule); a step back within both limits restarts the count."""
@@ -173,6 +177,12 @@ class EpisodeParams:
         for name in ("flock_radius_penalty", "flock_radius_limit", "shepherd_distance_penalty",
                      "shepherd_distance_limit"):
             _check(f"episode.{name}", getattr(self, name), 0.0, low_open=True)
+        if self.flock_radius_limit < self.flock_radius_penalty:
+            raise ValueError(f"episode.flock_radius_limit {self.flock_radius_limit} < "
+                             f"episode.flock_radius_penalty {self.flock_radius_penalty}")
+        if self.shepherd_distance_limit < self.shepherd_distance_penalty:
+            raise ValueError(f"episode.shepherd_distance_limit {self.shepherd_distance_limit} < "
+                             f"episode.shepherd_distance_penalty {self.shepherd_distance_penalty}")
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,9 @@ Modes:
   unanswered state is re-sent every ``resend_s`` with the same stamp (controllers answer a stamp
   once); after ``decision_timeout_s`` without an answer the last command is held for one decision
   (counted as a missed decision), and after ``controller_loss_s`` without any answer the episode
-  ends as ``controller_lost`` (the next one waits for a controller again).
+  ends as ``controller_lost`` (the next one waits for a controller again). The protocol is the
+  pure state machine :class:`herd_sim.lockstep.Lockstep` (its docstring is the spec); this node
+  converts messages, checks the graph for a controller and carries out the machine's actions.
 - ``realtime``: a decision every ``frame_skip * dt / realtime_factor`` s of wall time with the
   latest force (zero-order hold).
 Runs ``episodes`` episodes (seeds seed, seed+1, ...) back to back and exits when done (unless
@@ -32,7 +34,6 @@ import rclpy.exceptions
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import Trigger
 
@@ -43,14 +44,13 @@ from sensor_msgs.msg import PointCloud2
 from visualization_msgs.msg import MarkerArray
 
 from herd_sim import messages as m
+from herd_sim import topics as t
+from herd_sim.lockstep import (TIMEOUT_RANGES, Advance, ControllerLost, Lockstep, LockstepTimeouts, PublishState,
+                               Resend)
 from herd_sim.params import BehaviorRandomization, load_config
 from herd_sim.ros_params import float_range, int_range
 from herd_sim.scenarios import SCENARIOS
 from herd_sim.sequence import EpisodeSequence
-
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-EVENTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class SimulatorNode(Node):
@@ -64,20 +64,28 @@ class SimulatorNode(Node):
         self.declare_parameter("mode", "lockstep", ParameterDescriptor(description="lockstep | realtime", read_only=True))
         self.declare_parameter("realtime_factor", 1.0, float_range("realtime mode: sim seconds per wall second", 0.01, 100.0))
         self.declare_parameter("config", "", ParameterDescriptor(description="sim YAML ('' = defaults)", read_only=True))
-        self.declare_parameter("n_sheep", 3, int_range("sheep per episode", 1, 500))
-        self.declare_parameter("max_steps", 5000, int_range("episode time limit in steps", 1, 10_000_000))
-        self.declare_parameter("fear", -1.0, float_range("fear coefficient (-1 = config)", -1.0, 1000.0))
+        # Unset (0 / -1 / false) = the config's value: no node default silently overrides a YAML.
+        self.declare_parameter("n_sheep", 0, int_range("sheep per episode (0 = config)", 0, 500))
+        self.declare_parameter("max_steps", 0, int_range("episode time limit in steps (0 = config)", 0, 10_000_000))
+        self.declare_parameter("fear", -1.0, float_range("fixed fear coefficient (-1 = config)", -1.0, 1000.0))
         self.declare_parameter("randomize_behavior", False, ParameterDescriptor(
             description="draw separation/alignment/cohesion per episode from the paper's ranges", read_only=True))
-        self.declare_parameter("violations", False, ParameterDescriptor(description="end episodes on violations", **ro))
+        self.declare_parameter("violations", False, ParameterDescriptor(
+            description="true: end episodes on violations; false: as the config says", **ro))
         self.declare_parameter("gaps", -1, int_range("fences: layers with a gap (-1 = random)", -1, 4))
         self.declare_parameter("density", -1.0, float_range("random: obstacle density (-1 = random)", -1.0, 1.0))
-        self.declare_parameter("decision_timeout_s", 2.0, float_range("lockstep: hold the last command after", 0.01, 60.0))
-        self.declare_parameter("controller_loss_s", 5.0, float_range("lockstep: end the episode after", 0.05, 600.0))
-        self.declare_parameter("start_timeout_s", 60.0, float_range("wait this long for a controller", 0.0, 3600.0))
+        lockstep_defaults = LockstepTimeouts()  # defaults and ranges of the protocol's durations
+
+        def duration(name: str, description: str) -> None:
+            self.declare_parameter(name, getattr(lockstep_defaults, name),
+                                   float_range(description, *TIMEOUT_RANGES[name]))
+
+        duration("decision_timeout_s", "lockstep: hold the last command after")
+        duration("controller_loss_s", "lockstep: end the episode after")
+        duration("start_timeout_s", "wait this long for a controller")
         self.declare_parameter("min_subscribers", 1, int_range("lockstep: state subscribers to wait for (2 with a recorder)", 0, 100))
-        self.declare_parameter("settle_s", 0.5, float_range("lockstep: pause after the controller appears", 0.0, 60.0))
-        self.declare_parameter("resend_s", 0.5, float_range("lockstep: re-send an unanswered state after", 0.01, 60.0))
+        duration("settle_s", "lockstep: pause after the controller appears")
+        duration("resend_s", "lockstep: re-send an unanswered state after")
         self.declare_parameter("shutdown_when_done", True, ParameterDescriptor(description="exit after the last episode"))
         self.add_on_set_parameters_callback(self._on_set)
 
@@ -85,10 +93,14 @@ class SimulatorNode(Node):
         if p["mode"] not in ("lockstep", "realtime"):
             raise ValueError(f"mode must be 'lockstep' or 'realtime', got {p['mode']!r}")
         cfg = load_config(p["config"] or None)
-        cfg = cfg.replace(n_sheep=int(p["n_sheep"]), episode={"max_steps": int(p["max_steps"]),
-                                                               "violations": bool(p["violations"])})
-        if p["fear"] >= 0:
-            cfg = cfg.replace(sheep={"fear": float(p["fear"])})
+        if p["n_sheep"] > 0:
+            cfg = cfg.replace(n_sheep=int(p["n_sheep"]))
+        if p["max_steps"] > 0:
+            cfg = cfg.replace(episode={"max_steps": int(p["max_steps"])})
+        if p["violations"]:
+            cfg = cfg.replace(episode={"violations": True})
+        if p["fear"] >= 0:  # fixed: its randomization (if the config has one) is switched off
+            cfg = cfg.replace(sheep={"fear": float(p["fear"])}, randomization={"fear": None})
         if p["randomize_behavior"]:
             cfg = cfg.replace(randomization=BehaviorRandomization.paper(fear_range=False))
         options = {}
@@ -98,33 +110,28 @@ class SimulatorNode(Node):
             options["density"] = float(p["density"])
         self.cfg = cfg
         self.mode = p["mode"]
-        self.timeouts = {k: float(p[k]) for k in ("decision_timeout_s", "controller_loss_s", "start_timeout_s",
-                                                  "settle_s", "resend_s")}
+        self.timeouts = LockstepTimeouts(**{k: float(p[k]) for k in TIMEOUT_RANGES})
         self.min_subscribers = int(p["min_subscribers"])
-        self.present_since: float | None = None
         self.shutdown_when_done = bool(p["shutdown_when_done"])
         self.sequence = EpisodeSequence(p["scenario"], int(p["seed"]), int(p["episodes"]), cfg, **options)
 
-        self.pub_sheep = self.create_publisher(PoseArray, "sheep", STREAM)
-        self.pub_state = self.create_publisher(PointCloud2, "sheep/state", STREAM)
-        self.pub_shepherd = self.create_publisher(PoseStamped, "shepherd", STREAM)
-        self.pub_odom = self.create_publisher(Odometry, "shepherd/odom", STREAM)
-        self.pub_map = self.create_publisher(OccupancyGrid, "map", LATCHED)
-        self.pub_goal = self.create_publisher(PointStamped, "goal", LATCHED)
-        self.pub_markers = self.create_publisher(MarkerArray, "markers", LATCHED)
-        self.pub_episode = self.create_publisher(DiagnosticStatus, "episode", EVENTS)
-        self.pub_clock = self.create_publisher(Clock, "/clock", STREAM)
-        self.create_subscription(WrenchStamped, "shepherd/force", self._on_force, STREAM)
-        self.create_service(Trigger, "reset", self._on_reset)
+        self.pub_sheep = self.create_publisher(PoseArray, t.SHEEP, t.stream())
+        self.pub_state = self.create_publisher(PointCloud2, t.SHEEP_STATE, t.stream())
+        self.pub_shepherd = self.create_publisher(PoseStamped, t.SHEPHERD, t.stream())
+        self.pub_odom = self.create_publisher(Odometry, t.SHEPHERD_ODOM, t.stream())
+        self.pub_map = self.create_publisher(OccupancyGrid, t.MAP, t.latched())
+        self.pub_goal = self.create_publisher(PointStamped, t.GOAL, t.latched())
+        self.pub_markers = self.create_publisher(MarkerArray, t.MARKERS, t.latched())
+        self.pub_episode = self.create_publisher(DiagnosticStatus, t.EPISODE, t.events())
+        self.pub_clock = self.create_publisher(Clock, t.CLOCK, t.stream())
+        self.create_subscription(WrenchStamped, t.FORCE, self._on_force, t.stream())
+        self.create_service(Trigger, t.RESET_SERVICE, self._on_reset)
 
-        self.command = np.zeros(2)
-        self.pending_stamp: int | None = None
+        self.command = np.zeros(2)  # realtime mode: the latest force (lockstep: the machine holds it)
         self.last_state_ns: int | None = None  # stamp of the last published state
-        self.sent_at = self.resent_at = self.answered_at = time.monotonic()
-        self.missed = 0
         self.finished = False
-        self.waiting_for_controller = self.mode == "lockstep"
-        self.started_at = time.monotonic()
+        # The one wall-clock read of the lockstep protocol: the machine's clock.
+        self.lockstep = Lockstep(self.timeouts, clock=time.monotonic) if self.mode == "lockstep" else None
         self._begin_episode()
         if self.mode == "lockstep":
             self.create_timer(0.01, self._lockstep_tick)
@@ -154,14 +161,13 @@ class SimulatorNode(Node):
         self.pub_markers.publish(m.world_markers(world, stamp))
         self.pub_episode.publish(m.episode_status(self.sequence.summary_values(missed_decisions=0)))
         self.command = np.zeros(2)
-        self.missed = 0
-        self.answered_at = time.monotonic()
+        action = self.lockstep.begin_episode() if self.lockstep is not None else None
         self.get_logger().info(f"episode {self.sequence.index + 1}/{self.sequence.episodes}: "
                                f"{self.sequence.kind} seed {self.sequence.seed + self.sequence.index}")
-        if self.mode == "lockstep" and not self.waiting_for_controller:
-            self._publish_state()
+        self._carry_out(action)
 
-    def _publish_state(self, resend: bool = False, expect_answer: bool = True) -> None:
+    def _publish_state(self) -> int:
+        """Publish the current state (every state topic and /clock); returns its stamp in ns."""
         s = self.sequence.sim.state
         stamp = self._stamp()
         self.pub_clock.publish(Clock(clock=stamp))
@@ -170,26 +176,32 @@ class SimulatorNode(Node):
         self.pub_odom.publish(m.shepherd_odometry(s.shepherd_pos[0], s.shepherd_vel[0], stamp))
         self.pub_shepherd.publish(m.shepherd_pose(s.shepherd_pos[0], s.shepherd_vel[0], stamp))
         self.last_state_ns = m.time_ns(stamp)
-        self.pending_stamp = self.last_state_ns if expect_answer else None
-        self.resent_at = time.monotonic()
-        if not resend:
-            self.sent_at = self.resent_at
+        return self.last_state_ns
+
+    def _send_state(self) -> None:
+        """Lockstep: publish a new state that awaits its answer."""
+        self.lockstep.state_published(self._publish_state())
 
     def _end_episode(self) -> None:
         # The final state closes the episode's trajectory (its metrics include it), so a bag of
         # the run yields the summary's numbers; it asks for no answer (and is not re-sent).
         if m.time_ns(self._stamp()) != self.last_state_ns:
-            self._publish_state(expect_answer=False)
-        values = self.sequence.summary_values(missed_decisions=self.missed)
+            self._publish_state()
+        ls = self.lockstep
+        values = self.sequence.summary_values(missed_decisions=ls.missed if ls is not None else 0)
         level = 0 if values["status"] == "success" else 1
         self.pub_episode.publish(m.episode_status(values, level=level))
         self.get_logger().info(f"episode {self.sequence.index + 1} ended: {values['status']} after "
                                f"{values['steps']} steps, shepherd path {float(values['shepherd_path_m']):.1f} m")
+        if ls is not None:
+            self.get_logger().debug(f"episode {self.sequence.index + 1} lockstep: {ls.missed} missed, "
+                                    f"{ls.resends} re-sent, {ls.refused} refused answers")
         self._begin_episode()
 
     def _finish(self) -> None:
         self.finished = True
-        self.pending_stamp = None
+        if self.lockstep is not None:
+            self.lockstep.finish()
         ok = sum(r.success for r in self.sequence.results)
         self.pub_episode.publish(m.episode_status(
             {"status": "finished", "episodes": len(self.sequence.results), "successes": ok}, message="finished"))
@@ -201,59 +213,44 @@ class SimulatorNode(Node):
     def _advance(self, force) -> None:
         if self.sequence.apply(force):
             self._end_episode()
-        elif self.mode == "lockstep":
-            self._publish_state()
+        elif self.lockstep is not None:
+            self._send_state()
+
+    def _carry_out(self, action) -> None:
+        """Do what the lockstep machine asks (``None``/``Idle``: nothing)."""
+        if isinstance(action, PublishState):
+            self._send_state()
+        elif isinstance(action, Resend):
+            self._publish_state()  # same stamp: controllers answer it once, idempotently
+        elif isinstance(action, Advance):
+            self._advance(action.force)  # an answer, or the last command held (action.missed)
+        elif isinstance(action, ControllerLost):
+            self.get_logger().warn(f"controller lost: no answer for {self.timeouts.controller_loss_s} s")
+            self.sequence.abort("controller_lost")
+            self._end_episode()  # the machine waits for a controller before the next first state
 
     def _on_force(self, msg: WrenchStamped) -> None:
         force = np.array([msg.wrench.force.x, msg.wrench.force.y])
         if self.finished:
             return
-        if self.mode == "realtime":
-            self.command = force  # non-finite values are rejected and counted by the episode
+        if self.lockstep is None:
+            self.command = force  # realtime; non-finite values are rejected and counted by the episode
             return
-        if self.pending_stamp is None or m.time_ns(msg.header.stamp) != self.pending_stamp:
-            return  # an answer to an older state (a re-send), ignored
-        self.answered_at = time.monotonic()
-        if np.all(np.isfinite(force)):
-            self.command = force
-        self.pending_stamp = None
-        self._advance(force)
+        # A wrong stamp (an older state's, a re-send's second answer) is refused by the machine.
+        self._carry_out(self.lockstep.answer(m.time_ns(msg.header.stamp), force))
 
     def _controller_present(self) -> bool:
-        subscribers = max(self.count_subscribers("sheep/state"), self.count_subscribers("sheep"))
-        return self.count_publishers("shepherd/force") > 0 and subscribers >= self.min_subscribers
+        subscribers = max(self.count_subscribers(t.SHEEP_STATE), self.count_subscribers(t.SHEEP))
+        return self.count_publishers(t.FORCE) > 0 and subscribers >= self.min_subscribers
 
     def _lockstep_tick(self) -> None:
         if self.finished:
             return
-        now = time.monotonic()
-        if self.waiting_for_controller:
-            # Discovery is asymmetric: a matched subscriber may not take data at once, so the
-            # first state waits settle_s after the controller appeared (and is re-sent anyway).
-            if self.present_since is None and self._controller_present():
-                self.present_since = now
-            settled = self.present_since is not None and now - self.present_since >= self.timeouts["settle_s"]
-            if settled or now - self.started_at > self.timeouts["start_timeout_s"]:
-                self.waiting_for_controller = False
-                self.present_since = None
-                self.answered_at = now
-                self._publish_state()
-            return
-        if self.pending_stamp is None:
-            return
-        if now - self.answered_at > self.timeouts["controller_loss_s"]:
-            self.get_logger().warn(f"controller lost: no answer for {self.timeouts['controller_loss_s']} s")
-            self.sequence.abort("controller_lost")
-            self.pending_stamp = None
-            self.waiting_for_controller = True
-            self.started_at = now
-            self._end_episode()
-        elif now - self.sent_at > self.timeouts["decision_timeout_s"]:
-            self.missed += 1
-            self.pending_stamp = None
-            self._advance(self.command)  # hold the last command
-        elif now - self.resent_at > self.timeouts["resend_s"]:
-            self._publish_state(resend=True)  # same stamp: controllers answer it once, idempotently
+        # Discovery is asymmetric: a matched subscriber may not take data at once, so the
+        # machine sends the first state settle_s after the controller appeared (and re-sends it).
+        if self.lockstep.watching_for_controller:
+            self.lockstep.observe_controller(self._controller_present())
+        self._carry_out(self.lockstep.tick())
 
     def _realtime_tick(self) -> None:
         if not self.finished:
@@ -270,8 +267,8 @@ class SimulatorNode(Node):
         self.command = np.zeros(2)
         response.success = True
         response.message = f"restarted episode {self.sequence.index + 1}"
-        if self.mode == "lockstep":
-            self._publish_state()
+        if self.lockstep is not None:
+            self._carry_out(self.lockstep.restart())
         return response
 
 

@@ -3,8 +3,9 @@
 Not testable in this workspace (``launch`` is not installable from the PyPI wheels used here);
 ``ros2 run herd_sim bringup`` starts the same processes and is what the tests exercise.
 
-Arguments: controller (dqn | simple | complex | strombom), scenario, seed, episodes, mode
-(lockstep | realtime), model (dqn model file, '' = shipped), fallback (dqn: a rule that takes
+Arguments: controller (any installed name, ``herd_sim.controllers.available()``; hosted by
+``herd_sim controller NAME``), scenario, seed, episodes, mode (lockstep | realtime), model (the
+controller node's model file, '' = its default), fallback (the policy node's rule that takes
 over past a termination limit, '' = none), record ('' = off, else an .mcap path), planner
 (true | false).
 """
@@ -15,20 +16,15 @@ from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-CONTROLLERS = {
-    "dqn": ("herd_policy", "policy"),
-    "simple": ("herd_baselines", "simple_rule"),
-    "complex": ("herd_baselines", "complex_rule"),
-    "strombom": ("herd_baselines", "strombom"),
-}
+from herd_sim.controller_node import host_node_name
+from herd_sim.controllers import available
 
 
 def _nodes(context):
     get = lambda name: LaunchConfiguration(name).perform(context)  # noqa: E731
     controller = get("controller")
-    if controller not in CONTROLLERS:
-        raise RuntimeError(f"controller must be one of {sorted(CONTROLLERS)}, got {controller!r}")
-    pkg, exe = CONTROLLERS[controller]
+    if controller not in available():
+        raise RuntimeError(f"controller must be one of the installed {available()}, got {controller!r}")
     record = get("record")
     actions = []
     if record:
@@ -36,8 +32,10 @@ def _nodes(context):
                                       output="screen"))
     if get("planner").lower() == "true":
         actions.append(Node(package="herd_planner", executable="planner", namespace="herd", output="screen"))
-    params = {"model": get("model"), "fallback": get("fallback")} if controller == "dqn" else {}
-    actions.append(Node(package=pkg, executable=exe, namespace="herd", output="screen", parameters=[params]))
+    # Only what was given: a controller node refuses parameters it does not declare.
+    params = {k: get(k) for k in ("model", "fallback") if get(k)}
+    actions.append(Node(package="herd_sim", executable="controller", name=host_node_name(controller),
+                        arguments=[controller], namespace="herd", output="screen", parameters=[params]))
     sim = Node(package="herd_sim", executable="simulator", namespace="herd", output="screen", parameters=[{
         "scenario": get("scenario"), "seed": int(get("seed")), "episodes": int(get("episodes")),
         "mode": get("mode"), "min_subscribers": 2 if record else 1}])

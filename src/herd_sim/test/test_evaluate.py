@@ -1,9 +1,11 @@
-"""The evaluator: statistics on hand-made rows, and a tiny end-to-end run of the CLI."""
+"""The evaluator: statistics on hand-made rows, and tiny end-to-end runs of the CLI with the
+test-only ``toy`` controller (conftest.py): the evaluator knows controllers only by name."""
 
 from __future__ import annotations
 
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -12,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from herd_baselines.evaluate import format_table, main, summarize
+from herd_sim.evaluate import format_table, main, summarize
 
 
 def test_summary_statistics():
@@ -27,25 +29,49 @@ def test_summary_statistics():
     assert "| filter-0 | simple | 4 | 0.500 | 0.13 | 2000 ± 1000 |" in format_table([s])
 
 
-def test_cli_runs_writes_results_and_pictures(tmp_path, capsys):
+def test_cli_runs_an_installed_controller_writes_results_and_pictures(toy_installed, tmp_path, capsys):
     out = tmp_path / "eval"
-    code = main(["--controller", "simple,strombom", "--scenario", "open", "--episodes", "2", "--seed", "5",
+    code = main(["--controller", "toy", "--scenario", "open", "--episodes", "2", "--seed", "5",
                  "--max-steps", "300", "--workers", "1", "--png", str(out)])
     assert code == 0
     text = capsys.readouterr().out
-    assert "| open | simple | 2 |" in text and "| open | strombom | 2 |" in text
+    assert "| open | toy | 2 |" in text
     with open(out / "episodes.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [(r["controller"], r["seed"]) for r in rows] == [("simple", "5"), ("simple", "6"), ("strombom", "5"),
-                                                             ("strombom", "6")]
+    assert [(r["controller"], r["seed"]) for r in rows] == [("toy", "5"), ("toy", "6")]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["command"].startswith("evaluate --controller simple,strombom")
-    assert (out / "open_simple_seed5.png").stat().st_size > 0 and (out / "open_strombom_seed5.png").is_file()
+    assert summary["command"].startswith("evaluate --controller toy")
+    assert (out / "open_toy_seed5.png").stat().st_size > 0
+
+
+def test_all_means_every_installed_controller_that_needs_no_model(toy_installed, tmp_path, capsys):
+    from herd_sim.controllers import available, takes
+
+    assert main(["--controller", "all", "--scenario", "open", "--episodes", "1", "--max-steps", "5",
+                 "--workers", "1", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    expected = [n for n in available() if not takes(n, "model")]
+    assert "toy" in expected
+    for name in expected:
+        assert f"| open | {name} | 1 |" in text
+
+
+def test_a_model_for_controllers_that_take_none_is_refused(toy_installed, capsys):
+    assert main(["--controller", "toy", "--model", "x.pt", "--episodes", "1"]) == 2
+    assert "none of toy takes a model file" in capsys.readouterr().err
+
+
+def test_a_bad_controller_parameter_is_refused_before_any_episode(toy_installed, tmp_path, capsys):
+    bad = tmp_path / "toy.yaml"
+    bad.write_text("behind: 3\n")
+    # toy has no Params dataclass: a parameter file is refused, naming the controller
+    assert main(["--controller", "toy", "--params", f"toy={bad}", "--episodes", "1"]) == 2
+    assert "toy" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("args", [["--controller", "nope"], ["--scenario", "moon"], ["--episodes", "0"],
-                                  ["--workers", "0"], ["--max-steps", "0"]])
-def test_cli_rejects_bad_arguments(args, capsys):
+                                  ["--workers", "0"], ["--max-steps", "0"], ["--epsilon", "nan"]])
+def test_cli_rejects_bad_arguments(toy_installed, args, capsys):
     assert main(args + ["--episodes", "1"] if "--episodes" not in args else args) == 2
     assert "error" in capsys.readouterr().err
 
@@ -70,10 +96,11 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="needs /proc to find the workers")
-def test_sigterm_ends_the_worker_processes_too():
-    proc = subprocess.Popen([sys.executable, "-m", "herd_baselines.evaluate", "--controller", "simple",
+def test_sigterm_ends_the_worker_processes_too(toy_site):
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(toy_site), os.environ.get("PYTHONPATH", "")]))
+    proc = subprocess.Popen([sys.executable, "-m", "herd_sim.evaluate", "--controller", "toy",
                              "--scenario", "filter-0", "--episodes", "400", "--workers", "2", "--max-steps", "5000"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     deadline = time.monotonic() + 60
     workers: set[int] = set()
     while len(workers) < 2 and time.monotonic() < deadline and proc.poll() is None:

@@ -3,7 +3,7 @@
 :class:`ControllerShell` collects what the topics say (map, goal, episode, and per state stamp
 the sheep and the shepherd), and when both halves of a state with the same stamp are in, asks
 the wrapped controller for a force. It rebuilds the controller's world (a
-:class:`~herd_baselines.worldmodel.MapWorld` from the OccupancyGrid raster) and resets the
+:class:`~herd_sim.worldmodel.MapWorld` from the OccupancyGrid raster) and resets the
 controller whenever the map, the goal or the episode changes.
 
 Velocities: PoseArray and PoseStamped carry no velocities. With ``velocity_source="state"``
@@ -25,7 +25,7 @@ import numpy as np
 
 from herd_sim.control import Observation
 from herd_sim.params import SimConfig
-from herd_baselines.worldmodel import FreeSpace, MapWorld
+from herd_sim.worldmodel import FreeSpace, MapWorld
 
 log = logging.getLogger(__name__)
 VELOCITY_SOURCES = ("state", "estimate")

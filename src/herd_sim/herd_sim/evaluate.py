@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import dataclasses
 import json
 import multiprocessing as mp
 import os
@@ -43,16 +44,21 @@ PAPER_SUCCESS = {  # FACTS.md, "Results to beat", fear 15
     ("fences-4-fixed", "simple"): 0.06, ("fences-4-fixed", "complex"): 0.37,
     ("filter-0", "dqn"): 0.74, ("filter-1", "dqn"): 0.96, ("fences-4-fixed", "dqn"): 0.46,  # the paper's learned
 }
-RULES = ("simple", "complex", "strombom")
-MODEL_CONTROLLERS = ("dqn", "dqn-fallback")  # the learned ones: need --model
 
 
-def build_config(max_steps: int, fear: float | None, n_sheep: int, sim_config: str | None = None):
-    """The SimConfig of an evaluation (fear fixed when given: its randomization is switched off)."""
+def build_config(max_steps: int | None = None, fear: float | None = None, n_sheep: int | None = None,
+                 sim_config: str | None = None):
+    """The SimConfig of an evaluation: the sim YAML (default: ``SimConfig()``, whose values are
+    share/herd_sim/config/sim.yaml's) with the options that are given (None = the config's
+    value); a given fear is fixed (its randomization is switched off)."""
     from herd_sim.params import load_config
 
     cfg = load_config(sim_config)
-    changes = {"episode": {"max_steps": int(max_steps)}, "n_sheep": int(n_sheep)}
+    changes: dict = {}
+    if max_steps is not None:
+        changes["episode"] = {"max_steps": int(max_steps)}
+    if n_sheep is not None:
+        changes["n_sheep"] = int(n_sheep)
     if fear is not None:
         changes["sheep"] = {"fear": float(fear)}
         changes["randomization"] = {"fear": None}
@@ -63,7 +69,7 @@ def _worker(job: dict) -> list[dict]:
     """Run every controller on one chunk of seeds of one scenario; rows of results."""
     from herd_sim.control import run_episodes
     from herd_sim.episode import make_episode
-    from herd_baselines.registry import make_controller
+    from herd_sim.controllers import make_controller
 
     cfg = build_config(job["max_steps"], job["fear"], job["n_sheep"], job["sim_config"])
     episodes = [make_episode(job["scenario"], s, cfg) for s in job["seeds"]]
@@ -83,7 +89,8 @@ def _worker(job: dict) -> list[dict]:
         for r, c in zip(results, made):
             row = asdict(r)
             row.pop("behavior", None)
-            row.update(controller=name, fear=job["fear"], max_steps=job["max_steps"],
+            row.update(controller=name, fear=None if cfg.randomization.fear is not None else cfg.sheep.fear,
+                       max_steps=cfg.episode.max_steps,
                        stop_turns=int(getattr(c, "stop_turns", 0)),
                        modes=dict(getattr(c, "mode_counts", {})), wall_s=wall / max(len(results), 1))
             rows.append(row)
@@ -151,7 +158,7 @@ def _picture(scenario: str, name: str, seed: int, cfg, overrides: dict, png_dir:
     from herd_sim.control import run_episodes
     from herd_sim.episode import make_episode
     from herd_sim.plot import plot_run
-    from herd_baselines.registry import make_controller
+    from herd_sim.controllers import make_controller
 
     episode = make_episode(scenario, seed, cfg)
     results, traces = run_episodes([episode], lambda: make_controller(name, **overrides), cfg, record=True)
@@ -168,15 +175,17 @@ def _picture(scenario: str, name: str, seed: int, cfg, overrides: dict, png_dir:
 
 
 def _parse_params(items: list[str]) -> dict[str, dict]:
-    from herd_baselines.params import load_params
-    from herd_baselines.registry import controller_factory
+    from herd_sim.controllers import controller_factory, load_params
 
     out: dict[str, dict] = {}
     for item in items or []:
         name, sep, path = item.partition("=")
         if not sep:
             raise ValueError(f"--params takes NAME=YAML, got {item!r}")
-        params = load_params(controller_factory(name).Params, path)
+        Params = getattr(controller_factory(name), "Params", None)
+        if Params is None:
+            raise ValueError(f"--params {item!r}: controller {name!r} takes no parameter file")
+        params = load_params(Params, path)
         out[name] = asdict(params)
     return out
 
@@ -200,8 +209,8 @@ def _sigterm_as_exit():
         signal.signal(signal.SIGTERM, previous)
 
 
-def evaluate(controllers: list[str], scenarios: list[str], episodes: int, seed: int, max_steps: int,
-             fear: float | None, workers: int, n_sheep: int = 3, sim_config: str | None = None,
+def evaluate(controllers: list[str], scenarios: list[str], episodes: int, seed: int, max_steps: int | None,
+             fear: float | None, workers: int, n_sheep: int | None = None, sim_config: str | None = None,
              params: dict[str, dict] | None = None) -> list[dict]:
     """Run the evaluation; returns the per-episode rows (ordered by scenario, controller, seed)."""
     params = params or {}
@@ -225,13 +234,12 @@ def evaluate(controllers: list[str], scenarios: list[str], episodes: int, seed: 
 
 def controller_params(names: list[str], params: dict[str, dict]) -> dict[str, dict]:
     """The full parameter set of every evaluated controller (defaults + overrides), for the record."""
-    from herd_baselines.params import params_to_dict
-    from herd_baselines.registry import make_controller
+    from herd_sim.controllers import make_controller
 
     out = {}
     for n in names:
         p = getattr(make_controller(n, **params.get(n, {})), "params", None)
-        out[n] = {**params.get(n, {}), **params_to_dict(p)} if p is not None else dict(params.get(n, {}))
+        out[n] = {**params.get(n, {}), **asdict(p)} if dataclasses.is_dataclass(p) else dict(params.get(n, {}))
     return out
 
 
@@ -253,35 +261,43 @@ def write_outputs(rows: list[dict], summary: list[dict], out: Path, command: str
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--controller", default="all",
-                   help="simple, complex, strombom, dqn or dqn-fallback (with --model), a comma list, or all (default: all rules)")
+                   help="installed controller name(s), comma separated, or all: every installed controller "
+                        "that needs no --model (default)")
     p.add_argument("--scenario", default="filter-0", help="scenario kind(s), comma separated")
     p.add_argument("--episodes", type=int, default=200, help="episodes per scenario and controller")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i: seed + i)")
-    p.add_argument("--max-steps", type=int, default=5000, help="step limit per episode")
-    p.add_argument("--fear", type=float, default=15.0, help="sheep fear coefficient (fixed)")
-    p.add_argument("--n-sheep", type=int, default=3)
+    p.add_argument("--max-steps", type=int, default=None,
+                   help="step limit per episode (default: the sim config's episode.max_steps, 5000)")
+    p.add_argument("--fear", type=float, default=None,
+                   help="sheep fear coefficient, fixed (default: the sim config's sheep.fear, 15)")
+    p.add_argument("--n-sheep", type=int, default=None, help="sheep per episode (default: the sim config's, 3)")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--png", default=None, help="folder for one trajectory picture per controller")
     p.add_argument("--out", default=None, help="folder for episodes.csv/json and summary (default: --png)")
     p.add_argument("--sim-config", default=None, help="herd_sim YAML (default: built-in defaults)")
     p.add_argument("--params", action="append", default=[], metavar="NAME=YAML",
                    help="controller parameter file, e.g. complex=my.yaml (repeatable)")
-    p.add_argument("--model", default=None, help="model file for the dqn and dqn-fallback controllers (herd_policy)")
-    p.add_argument("--epsilon", type=float, default=0.0,
-                   help="dqn: probability of a random action per decision (default 0: greedy)")
+    p.add_argument("--model", default=None, help="model file, for the controllers that take one (the learned ones)")
+    p.add_argument("--epsilon", type=float, default=None,
+                   help="for the controllers that take it: probability of a random action per decision "
+                        "(default: the controller's own, greedy for the DQN)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from herd_sim.controllers import available, make_controller, takes
     from herd_sim.scenarios import SCENARIOS
-    from herd_baselines.registry import available
 
     try:
-        names = list(RULES) if args.controller == "all" else [c.strip() for c in args.controller.split(",") if c.strip()]
+        installed = available()
+        if args.controller == "all":
+            names = [n for n in installed if not takes(n, "model")]
+        else:
+            names = [c.strip() for c in args.controller.split(",") if c.strip()]
         for n in names:
-            if n not in available():
-                raise ValueError(f"unknown controller {n!r}; choose from {', '.join(available())} or all")
+            if n not in installed:
+                raise ValueError(f"unknown controller {n!r}; installed: {', '.join(installed)} (or all)")
         scenarios = [s.strip() for s in args.scenario.split(",") if s.strip()]
         for s in scenarios:
             if s not in SCENARIOS:
@@ -293,17 +309,21 @@ def main(argv: list[str] | None = None) -> int:
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
         params = _parse_params(args.params)
-        learned = [n for n in names if n in MODEL_CONTROLLERS]
-        if learned:
-            if not args.model:
-                raise ValueError(f"the {learned[0]} controller needs --model PATH")
-            from herd_policy.model import load_model
-
-            load_model(args.model)  # a missing or corrupt file fails here, naming it
-            if not 0.0 <= args.epsilon <= 1.0:  # also refuses NaN
-                raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
-            for n in learned:
-                params[n] = {**params.get(n, {}), "model": str(Path(args.model).resolve()), "epsilon": float(args.epsilon)}
+        learned = [n for n in names if takes(n, "model")]
+        if args.model is not None and not learned:
+            raise ValueError(f"--model given, but none of {', '.join(names)} takes a model file")
+        if args.epsilon is not None and not 0.0 <= args.epsilon <= 1.0:  # also refuses NaN
+            raise ValueError(f"--epsilon must be in [0, 1], got {args.epsilon}")
+        for n in learned:
+            extra = {"model": str(Path(args.model).resolve())} if args.model else {}
+            if args.epsilon is not None and takes(n, "epsilon"):
+                extra["epsilon"] = float(args.epsilon)
+            params[n] = {**params.get(n, {}), **extra}
+        for n in names:  # a missing model, a corrupt file or a bad parameter fails here, naming it
+            try:
+                make_controller(n, **params.get(n, {}))
+            except (TypeError, ValueError, OSError) as err:
+                raise ValueError(f"controller {n!r}: {err}") from err
         cfg = build_config(args.max_steps, args.fear, args.n_sheep, args.sim_config)
     except ValueError as err:
         print(f"evaluate: error: {err}", file=sys.stderr)

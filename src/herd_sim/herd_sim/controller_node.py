@@ -1,8 +1,13 @@
-"""``ros2 run herd_baselines simple_rule|complex_rule|strombom``: a controller as a ROS 2 node.
+"""A controller as a ROS 2 node: the shell that hosts any registered controller.
 
-A thin shell around any registered controller (``herd_baselines.registry``); the logic lives in
-:class:`herd_baselines.node_core.ControllerShell`. Relative names, default namespace ``/herd``
-(``--ros-args -r __ns:=/other`` moves it).
+``ros2 run herd_sim controller NAME`` hosts controller ``NAME`` (any name installed in the
+``herd.controllers`` entry-point group, :mod:`herd_sim.controllers`); a package may register its
+own node class for a name (``herd.controller_nodes``: a subclass that adds topics of its own),
+else :class:`ControllerNode` hosts it. Packages also ship named executables that call
+:func:`run` (``ros2 run <pkg> <exe>``: the same node under the package's own name).
+The logic lives in :class:`herd_sim.controller_shell.ControllerShell`. Relative names, default
+namespace ``/herd`` (``--ros-args -r __ns:=/other`` moves it); topic names and QoS profiles:
+:mod:`herd_sim.topics`.
 
 Subscribes: ``map`` (nav_msgs/OccupancyGrid, transient_local: the world model is rebuilt from
 it), ``goal`` (geometry_msgs/PointStamped, transient_local), ``episode``
@@ -10,14 +15,15 @@ it), ``goal`` (geometry_msgs/PointStamped, transient_local), ``episode``
 and the state: with ``velocity_source:=state`` (default) ``sheep/state`` (sensor_msgs/PointCloud2
 x, y, vx, vy) and ``shepherd/odom`` (nav_msgs/Odometry); with ``velocity_source:=estimate``
 ``sheep`` (geometry_msgs/PoseArray) and ``shepherd`` (geometry_msgs/PoseStamped), velocities by
-finite differences over the stamps (see node_core).
+finite differences over the stamps (see controller_shell).
 Publishes: ``shepherd/force`` (geometry_msgs/WrenchStamped, force.x/y, header.stamp = the stamp
 of the state answered) and ``subgoal`` (geometry_msgs/PointStamped, same stamp).
 
 Parameters (all read-only, checked at start-up; a bad value stops the node with an error):
-``controller`` (registered name), ``params_file`` (controller YAML; empty = the package's
-config/<controller>.yaml), ``sim_config`` (herd_sim YAML; empty = defaults), ``seed`` (used
-when the episode names none), ``velocity_source`` (state | estimate).
+``controller`` (registered name), ``params_file`` (controller YAML; empty = the providing
+package's config/<controller>.yaml), ``sim_config`` (herd_sim YAML; empty = defaults), ``seed``
+(used when the episode names none), ``velocity_source`` (state | estimate). A parameter given on
+the command line that the node does not declare is refused too (a typo never goes unnoticed).
 """
 
 from __future__ import annotations
@@ -33,18 +39,14 @@ from nav_msgs.msg import OccupancyGrid, Odometry
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import PointCloud2
 
 from herd_sim import messages as m
+from herd_sim import topics
+from herd_sim.controller_shell import VELOCITY_SOURCES, ControllerShell, Decision
+from herd_sim.controllers import available, default_params_file, make_controller, node_class
 from herd_sim.params import load_config
-from herd_baselines.node_core import VELOCITY_SOURCES, ControllerShell, Decision
-from herd_baselines.registry import available, default_params_file, make_controller
-from herd_baselines.worldmodel import FreeSpace
-
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-EVENTS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-STREAM = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+from herd_sim.worldmodel import FreeSpace
 
 
 def poses_to_array(msg: PoseArray) -> np.ndarray:
@@ -56,7 +58,7 @@ class ControllerNode(Node):
     """One controller behind the herd topics (see the module docstring)."""
 
     def __init__(self, controller: str, node_name: str | None = None, **kwargs):
-        kwargs.setdefault("namespace", "herd")
+        kwargs.setdefault("namespace", topics.NAMESPACE)
         super().__init__(node_name or f"{controller}_controller", **kwargs)
         ro = dict(read_only=True)
         self.declare_parameter("controller", controller, ParameterDescriptor(
@@ -81,18 +83,28 @@ class ControllerNode(Node):
         ctrl, described = self.build_controller(name, params_file)
         self.shell = ControllerShell(ctrl, load_config(sim_config or None), self.get_parameter("seed").value, source)
 
-        self.pub_force = self.create_publisher(WrenchStamped, "shepherd/force", STREAM)
-        self.pub_subgoal = self.create_publisher(PointStamped, "subgoal", STREAM)
-        self.create_subscription(OccupancyGrid, "map", self._on_map, LATCHED)
-        self.create_subscription(PointStamped, "goal", self._on_goal, LATCHED)
-        self.create_subscription(DiagnosticStatus, "episode", self._on_episode, EVENTS)
+        self._refuse_undeclared()
+        self.pub_force = self.create_publisher(WrenchStamped, topics.FORCE, topics.stream())
+        self.pub_subgoal = self.create_publisher(PointStamped, topics.SUBGOAL, topics.stream())
+        self.create_subscription(OccupancyGrid, topics.MAP, self._on_map, topics.latched())
+        self.create_subscription(PointStamped, topics.GOAL, self._on_goal, topics.latched())
+        self.create_subscription(DiagnosticStatus, topics.EPISODE, self._on_episode, topics.events())
         if source == "state":
-            self.create_subscription(PointCloud2, "sheep/state", self._on_sheep_state, STREAM)
-            self.create_subscription(Odometry, "shepherd/odom", self._on_odom, STREAM)
+            self.create_subscription(PointCloud2, topics.SHEEP_STATE, self._on_sheep_state, topics.stream())
+            self.create_subscription(Odometry, topics.SHEPHERD_ODOM, self._on_odom, topics.stream())
         else:
-            self.create_subscription(PoseArray, "sheep", self._on_sheep, STREAM)
-            self.create_subscription(PoseStamped, "shepherd", self._on_shepherd, STREAM)
+            self.create_subscription(PoseArray, topics.SHEEP, self._on_sheep, topics.stream())
+            self.create_subscription(PoseStamped, topics.SHEPHERD, self._on_shepherd, topics.stream())
         self.get_logger().info(f"controller {name} ({described}), velocities from {source}")
+
+    def _refuse_undeclared(self) -> None:
+        """ValueError for a ``-p name:=value`` the node never declared (a typo, or a parameter
+        of another controller's node): rclpy would ignore it silently."""
+        given = {name for name in self._parameter_overrides if "." not in name}
+        unknown = sorted(given - set(self._parameters))
+        if unknown:
+            raise ValueError(f"unknown parameter(s) {unknown} for the {self.get_parameter('controller').value} "
+                             f"controller node; it declares {sorted(self._parameters)}")
 
     def build_controller(self, name: str, params_file: str):
         """The controller this node drives and a description for the log (override to build
@@ -165,13 +177,32 @@ def run(controller: str, node_name: str, args=None, node_class=None) -> int:
     return 0
 
 
-def main_simple(args=None) -> None:
-    sys.exit(run("simple", "simple_rule", args))
+def host_node_name(controller: str) -> str:
+    """``complex`` -> ``complex_controller`` (node names allow no '-')."""
+    return controller.replace("-", "_") + "_controller"
 
 
-def main_complex(args=None) -> None:
-    sys.exit(run("complex", "complex_rule", args))
+def main(args=None) -> None:
+    """``ros2 run herd_sim controller NAME [--ros-args ...]``: host the installed controller NAME."""
+    from rclpy.utilities import remove_ros_args
+
+    argv = remove_ros_args(sys.argv if args is None else args)[1:]
+    names = available()
+    if len(argv) != 1 or argv[0] in ("-h", "--help"):
+        print(f"usage: controller NAME [--ros-args ...]\ninstalled controllers: {', '.join(names) or 'none'}",
+              file=sys.stderr)
+        sys.exit(0 if argv[:1] in (["-h"], ["--help"]) else 2)
+    name = argv[0]
+    if name not in names:
+        print(f"controller: error: unknown controller {name!r}; installed: {', '.join(names) or 'none'}", file=sys.stderr)
+        sys.exit(2)
+    try:
+        cls = node_class(name)
+    except (ImportError, AttributeError) as err:
+        print(f"controller: error: the node class registered for {name!r} cannot be loaded: {err}", file=sys.stderr)
+        sys.exit(1)
+    sys.exit(run(name, host_node_name(name), args, node_class=cls))
 
 
-def main_strombom(args=None) -> None:
-    sys.exit(run("strombom", "strombom", args))
+if __name__ == "__main__":
+    main()
