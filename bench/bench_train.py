@@ -80,9 +80,9 @@ def main() -> None:
     if cfg.demos.enabled:
         demos = PrioritizedReplay(dataclasses.replace(cfg.replay, capacity=2048), rng=1)
         collect_demos(HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=cfg.seed + 1), cfg.demos.expert, 2048, demos,
-                      log=lambda *_: None, **cfg.demos.expert_params)
+                      log=lambda *_: None)
         n_demo = int(round(cfg.batch_size * cfg.demos.batch_fraction))
-        labeller = ExpertLabeller(env, cfg.demos.expert, **cfg.demos.expert_params) if cfg.demos.label_agent else None
+        labeller = ExpertLabeller(env, cfg.demos.expert) if cfg.demos.label_agent else None
     rng = np.random.default_rng(0)
     print(f"regime {cfg.regime}: {cfg.n_envs} envs, {cfg.sim.n_sheep} sheep, 1 update / {cfg.decisions_per_update} "
           f"decisions, batch {cfg.batch_size}, channels_last={cfg.learner.channels_last}, bf16={cfg.learner.bf16}, "
@@ -118,8 +118,8 @@ def main() -> None:
             return
         for _ in range(cfg.n_envs // cfg.decisions_per_update):
             with clock.part("replay sample + priorities"):
-                agent = replay.sample(cfg.batch_size - n_demo, step=1000, gamma=cfg.learner.gamma)
-                demo = demos.sample(n_demo, step=1000, gamma=cfg.learner.gamma) if n_demo else None
+                agent = replay.sample(cfg.batch_size - n_demo, step=1000)
+                demo = demos.sample(n_demo, step=1000) if n_demo else None
                 batch = mix(agent, demo) if demos is not None else agent
             with clock.part("update"):
                 out = learner.update(batch)

@@ -1,62 +1,28 @@
 # Training regime "filter-dqfd": the "filter" regime (same scenes, randomization, violations,
 # rewards, network, replay and learner) bootstrapped from demonstrations (DQfD, herd_policy.demos):
-# 50,000 decisions of the complex rule snapped to the 8 actions, 10,000 pre-training updates on
-# them (double-DQN TD loss + supervised loss), then double DQN with a quarter of every batch
-# drawn from the demonstrations and the learner's own transitions labelled by the expert (DAgger:
-# imitation from the expert's states alone reached 0.03 success, its errors compounding).
-# Exploration starts low because the pre-trained policy already acts like the expert.
+# 50,000 decisions of the complex rule snapped to the 8 actions (demos.decisions, base), 10,000
+# pre-training updates on them (double-DQN TD loss + supervised loss), then double DQN with a
+# quarter of every batch drawn from the demonstrations (demos.batch_fraction, base) and the
+# learner's own transitions labelled by the expert (DAgger: imitation from the expert's states
+# alone reached 0.03 success, its errors compounding).
 # Units: decisions (one action of one environment, 5 steps).
+extends: filter
 regime: filter-dqfd
-seed: 0
-total_decisions: 2000000
-n_envs: 16
-decisions_per_update: 4
-batch_size: 32
-learning_starts: 2000
-eval_every: 25000
-eval_episodes: 16
-eval_max_steps: 5000
-eval_seed: 1000000
-checkpoint_every_s: 600
-threads: 2
-sim:
-  n_sheep: 3
-  episode: {max_steps: 6000, frame_skip: 5, violations: true}
-  randomization:
-    separation: {low: 0.5, high: 1.5}
-    alignment: {low: 2.0, high: 4.0}
-    cohesion: {low: 3.0, high: 7.0}
-    fear: null
-env:
-  scenarios: [filter-0, filter-1]
-  sheep_mode: circle
+learning_starts: 2000  # the pre-trained policy already acts like the expert: updates start soon (filter 5,000)
+eval_every: 25000      # twice as many greedy evaluations (filter 50,000): each one is a kept snapshot
+eval_episodes: 16      # on twice the held-out seeds per scene (filter 8): one episode is 6 points, not 12
 learner:
-  lr: 0.0001
-  gamma: 0.99
-  target_sync: 2000
-  fused_adam: true
-  channels_last: true
   # Supervised loss on demonstration rows: softmax cross-entropy of Q / temperature (DQfD's
   # large-margin hinge stayed at chance level here: docs/results/dqn_filter_dqfd.md), weighted 10x
   # so that it is not drowned by the TD loss's Huber gradients (rewards are ~5-50 per decision).
-  supervised: softmax
-  temperature: 1.0
   margin_weight: 10.0
-replay:
-  capacity: 20000
-  alpha: 0.6
-  beta_start: 0.4
-  beta_end: 1.0
-  beta_steps: 1000000
 epsilon:
+  # Exploration starts low because the pre-trained policy already acts like the expert
+  # (filter: 1.0 -> 0.5 -> 0.02 over the same steps).
   start: 0.1
   mid: 0.05
   end: 0.01
-  mid_step: 50000
-  end_step: 200000
 demos:
-  expert: complex
-  decisions: 50000
-  pretrain_updates: 10000
-  batch_fraction: 0.25
-  label_agent: true
+  expert: complex         # the demonstrator: the complex rule, snapped to the 8 actions
+  pretrain_updates: 10000 # pre-training updates on the demonstrations alone (base 20,000)
+  label_agent: true       # DAgger: the expert's action labels the learner's own transitions too

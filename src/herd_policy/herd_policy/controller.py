@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from herd_policy.actions import action_to_force
-from herd_policy.model import load_model
+from herd_policy.model import DEFAULT_MODEL, load_model, resolve_model_path
 from herd_policy.network import QNetwork
 from herd_policy.observation import Observer
 from herd_policy.render import FrameStack
@@ -22,15 +22,19 @@ from herd_sim.control import Observation
 class DQNController:
     """Local view -> Q-network -> greedy action -> force (with the trained action noise).
 
-    ``epsilon`` > 0 takes a random action with that probability (default greedy).
+    ``model``: a model file or a shipped model's name (default, with no ``network``: the shipped
+    :data:`herd_policy.model.DEFAULT_MODEL`). ``epsilon`` > 0 takes a random action with that
+    probability (default greedy).
     """
 
     name = "dqn"
 
     def __init__(self, model: str | None = None, network: QNetwork | None = None, meta: dict | None = None,
                  epsilon: float = 0.0):
+        if model is None and network is None:
+            model = DEFAULT_MODEL
         if model is not None:
-            network, meta = load_model(model)
+            network, meta = load_model(resolve_model_path(model))
         if network is None or meta is None:
             raise ValueError("DQNController needs a model file or a network with its metadata")
         self.net = network.eval()

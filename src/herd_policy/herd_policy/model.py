@@ -53,7 +53,12 @@ def save_model(path, network: QNetwork, env_cfg, train: dict, config_hash: str, 
     return _write(path, blob)
 
 
-def shipped_model_path(name: str) -> Path:
+DEFAULT_MODEL = "filter-dqfd-patience-ensemble.pt"
+"""The shipped model a DQN controller loads when given none (the policy node, ``evaluate
+--controller dqn``, ``make demo``): share/herd_policy/models/, with its card beside it."""
+
+
+def shipped_model_path(name: str = DEFAULT_MODEL) -> Path:
     """Where the installed package keeps shipped model ``name`` (``share/herd_policy/models``)."""
     from ament_index_python.packages import get_package_share_directory
 

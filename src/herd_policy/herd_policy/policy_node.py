@@ -39,11 +39,10 @@ from herd_sim import topics
 from herd_sim.controller_node import ControllerNode, run
 from herd_sim.controllers import load_params
 
-SHIPPED_MODEL = "filter-dqfd-patience-ensemble.pt"
-
 
 def shipped_model() -> Path:
-    return shipped_model_path(SHIPPED_MODEL)
+    """The default model file (``herd_policy.model.DEFAULT_MODEL``, installed)."""
+    return shipped_model_path()
 
 
 class PolicyNode(ControllerNode):

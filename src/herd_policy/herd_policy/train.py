@@ -14,6 +14,10 @@ optimizer, counters, RNG states, config hash) + ``replay.npz`` (buffer and prior
 ``best_model.pt`` (the policy of the best greedy evaluation on the held-out seeds) and
 ``snapshots/model_<decisions>.pt`` (every evaluated policy). Re-running the same command resumes where the last
 checkpoint stopped (episodes in flight restart); a different config is refused.
+
+``train --recipe default`` (or ``--recipe FILE.yaml``) runs a chain of such runs, each started
+from an earlier one's snapshot, and the ensemble that ends it (:func:`run_recipe`): the shipped
+model's whole recipe from a fresh clone. Re-running it skips what is done and resumes the rest.
 """
 
 from __future__ import annotations
@@ -33,14 +37,13 @@ import torch
 import yaml
 
 from herd_policy.controller import DQNController
-from herd_policy.demos import ExpertLabeller, collect_demos, expert_agreement, intervening, mix
+from herd_policy.demos import ExpertLabeller, collect_demos, expert_agreement, mix
 from herd_policy.dqn import Learner
 from herd_policy.env import HerdVecEnv
-from herd_policy.handover import Handover
 from herd_policy.model import ModelError, load_model, resolve_model_path, save_model
 from herd_policy.network import QNetwork
 from herd_policy.replay import PrioritizedReplay
-from herd_policy.train_config import TrainConfig, load_train_config
+from herd_policy.train_config import Recipe, TrainConfig, load_recipe, load_train_config
 from herd_sim.control import run_episodes
 from herd_sim.episode import make_episode
 
@@ -115,6 +118,26 @@ def evaluate_greedy(network: QNetwork, cfg: TrainConfig, meta: dict, episodes: i
     return out
 
 
+def snapshot_decisions(cfg: TrainConfig) -> list[int]:
+    """The decision counts at which :func:`train` evaluates and keeps a snapshot on its way from 0
+    to ``cfg.total_decisions`` (its loop: the count grows by ``n_envs``; an evaluation is due at
+    the first count at or past each multiple of ``eval_every``; one more at 0 after pre-training)."""
+    if not cfg.eval_every:
+        return []
+    out = [0] if cfg.demos.enabled and cfg.demos.pretrain_updates > 0 else []
+    decisions, next_eval = 0, cfg.eval_every
+    while decisions < cfg.total_decisions:
+        decisions += cfg.n_envs
+        if decisions >= next_eval:
+            next_eval += cfg.eval_every
+            out.append(decisions)
+    return out
+
+
+def snapshot_path(run: Path, decisions: int) -> Path:
+    return Path(run) / SNAPSHOT_DIR / f"model_{decisions:09d}.pt"
+
+
 def model_meta(cfg: TrainConfig, network: QNetwork) -> dict:
     return {"env": {"sheep_mode": cfg.env.sheep_mode, "frame_stack": cfg.env.frame_stack},
             "actions": cfg.env.actions, "planner": cfg.env.planner, "network": network.config}
@@ -171,43 +194,26 @@ def _collect(cfg: TrainConfig, log) -> PrioritizedReplay:
     demos = PrioritizedReplay(_demo_replay_config(cfg), rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 29])))
     t0 = time.monotonic()
     env = HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=cfg.seed + cfg.demos.seed_offset)
-    statuses = collect_demos(env, cfg.demos.expert, cfg.demos.decisions, demos, log, **cfg.demos.expert_params)
+    statuses = collect_demos(env, cfg.demos.expert, cfg.demos.decisions, demos, log)
     log(f"  {len(demos):,} demonstrations of snapped '{cfg.demos.expert}' in {time.monotonic() - t0:.0f} s; "
         f"finished episodes: {statuses}")
     return demos
 
 
-VIEW_EXTENSIONS = {("circle", "circle+pixels")}
-"""(model's sheep_mode, regime's sheep_mode) pairs a fine-tuning run may start from: the
-``circle+pixels`` view is the circle view with the sheep squares added, so a circle model sees
-what it learned from plus the new marks."""
-
-
 def _initialise_from(learner: Learner, cfg: TrainConfig, log) -> None:
     """Fine-tuning: copy ``cfg.init_model``'s weights into the online and target networks; a
-    model of another network or observation is refused (ModelError naming the file), except a
-    circle model starting a ``circle+pixels`` regime (:data:`VIEW_EXTENSIONS`)."""
+    model of another network or observation is refused (ModelError naming the file)."""
     path = resolve_model_path(cfg.init_model)
     net, meta = load_model(path)
     if dict(net.config) != dict(learner.online.config):
         raise ModelError(f"init_model {path}: network {dict(net.config)} differs from the regime's "
                          f"{dict(learner.online.config)}")
-    same_view = meta["env"]["sheep_mode"] == cfg.env.sheep_mode or \
-        (meta["env"]["sheep_mode"], cfg.env.sheep_mode) in VIEW_EXTENSIONS
-    if not same_view or meta["env"]["frame_stack"] != cfg.env.frame_stack:
+    if meta["env"]["sheep_mode"] != cfg.env.sheep_mode or meta["env"]["frame_stack"] != cfg.env.frame_stack:
         raise ModelError(f"init_model {path}: trained on sheep_mode {meta['env']['sheep_mode']!r}, frame stack "
                          f"{meta['env']['frame_stack']}; the regime uses {cfg.env.sheep_mode!r}, {cfg.env.frame_stack}")
     learner.online.load_state_dict(net.state_dict())
     learner.sync_target()
     log(f"  initialised from {path} ({meta.get('decisions', 0):,} decisions, config {meta.get('config_hash')})")
-
-
-def _expert_share(in_handover: np.ndarray, beta: float, rng: np.random.Generator) -> np.ndarray:
-    """Where the expert acts: each hand-over decision with probability ``beta`` (no draw at 1,
-    so runs from before the option replay exactly)."""
-    if beta >= 1.0:
-        return in_handover
-    return in_handover & (rng.random(in_handover.shape[0]) < beta)
 
 
 def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
@@ -219,7 +225,6 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
     replay = PrioritizedReplay(cfg.replay, rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 3])))
     demos: PrioritizedReplay | None = None
     act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 5]))
-    mix_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 6]))  # demos.intervene_beta's draws
     counters = {"decisions": 0, "updates": 0, "episodes": 0, "wall_s": 0.0, "next_eval": cfg.eval_every,
                 "pretrain_updates": 0, "best_eval": -1.0}
     env_seed = cfg.seed
@@ -231,8 +236,6 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         counters.update(ckpt["counters"])
         rngs = json.loads(ckpt["rngs"])
         act_rng.bit_generator.state = rngs["act"]
-        if "mix" in rngs:  # checkpoints from before demos.intervene_beta have none (they never drew)
-            mix_rng.bit_generator.state = rngs["mix"]
         torch.set_rng_state(ckpt["torch_rng"])
         env_seed = cfg.seed + 7919 * (counters["episodes"] + 1)  # fresh episodes after a resume
         log(f"resumed {run} at {counters['decisions']} decisions, {counters['updates']} updates")
@@ -250,12 +253,9 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                  ("epsilon", f"{cfg.epsilon.start}->{cfg.epsilon.mid}@{cfg.epsilon.mid_step}->"
                              f"{cfg.epsilon.end}@{cfg.epsilon.end_step}"), ("scenarios", cfg.env.scenarios),
                  ("max_steps", cfg.sim.episode.max_steps), ("sheep", cfg.sim.n_sheep),
-                 ("demonstrations", f"{cfg.demos.decisions:,} of {cfg.demos.expert} {cfg.demos.expert_params or ''}, "
+                 ("demonstrations", f"{cfg.demos.decisions:,} of {cfg.demos.expert}, "
                                     f"{cfg.demos.pretrain_updates:,} pre-training updates, "
-                                    f"{cfg.demos.batch_fraction:.0%} of batches" if cfg.demos.enabled else "none"),
-                 ("interventions", f"{cfg.demos.expert} where {cfg.demos.handover_params()}, penalty "
-                                   f"{cfg.demos.intervention_penalty}, beta {cfg.demos.intervene_beta}"
-                                   if cfg.demos.intervene else "none")]:
+                                    f"{cfg.demos.batch_fraction:.0%} of batches" if cfg.demos.enabled else "none")]:
         log(f"  {k:>18}: {v}")
 
     stop = {"flag": False}
@@ -271,7 +271,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
 
     def checkpoint() -> None:
         counters["wall_s"] = wall0 + time.monotonic() - t0
-        save_checkpoint(run, cfg, learner, replay, counters, {"act": act_rng, "mix": mix_rng}, demos)
+        save_checkpoint(run, cfg, learner, replay, counters, {"act": act_rng}, demos)
 
     def evaluate_and_log() -> None:
         res = evaluate_greedy(learner.online, cfg, meta, cfg.eval_episodes, cfg.eval_seed, cfg.eval_max_steps)
@@ -287,7 +287,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         save_model(run / "model.pt", learner.online, cfg.env, cfg.to_dict(), cfg.hash(), counters["decisions"])
         # Every evaluated policy is kept: DQN's greedy policy swings between evaluations, and
         # `ros2 run herd_policy snapshots` re-scores or averages them on more seeds afterwards.
-        save_model(run / SNAPSHOT_DIR / f"model_{counters['decisions']:09d}.pt", learner.online, cfg.env,
+        save_model(snapshot_path(run, counters["decisions"]), learner.online, cfg.env,
                    cfg.to_dict(), cfg.hash(), counters["decisions"])
         if score > counters["best_eval"]:
             counters["best_eval"] = score
@@ -304,7 +304,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         if cfg.demos.enabled and counters["pretrain_updates"] < cfg.demos.pretrain_updates:
             tp, supervised, agree = time.monotonic(), [], []
             while counters["pretrain_updates"] < cfg.demos.pretrain_updates and not stop["flag"]:
-                batch = demos.sample(cfg.batch_size, step=counters["decisions"], gamma=cfg.learner.gamma)
+                batch = demos.sample(cfg.batch_size, step=counters["decisions"])
                 out = learner.update(mix(None, batch))
                 demos.update_priorities(batch.indices, out["td"])
                 counters["pretrain_updates"] += 1
@@ -328,14 +328,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         if train_csv.tell() == 0:
             train_log.writerow(["decisions", "episode", "scenario", "seed", "status", "steps", "return", "epsilon"])
         n_demo = int(round(cfg.batch_size * cfg.demos.batch_fraction)) if cfg.demos.enabled else 0
-        labelling = cfg.demos.enabled and (cfg.demos.label_agent or cfg.demos.intervene)
-        labeller = ExpertLabeller(env, cfg.demos.expert, **cfg.demos.expert_params) if labelling else None
-        handovers = [Handover(cfg.demos.handover_params()) for _ in range(cfg.n_envs)] if cfg.demos.intervene else None
-        intervened = [0, 0]  # (expert decisions, all decisions) since the last print
-        # in_handover: where the Handover says the expert should act; expert_acts: where it does
-        # (all of in_handover unless demos.intervene_beta < 1, DAgger's mixture).
-        in_handover = intervening(env, handovers) if handovers is not None else None  # for the first decision
-        expert_acts = _expert_share(in_handover, cfg.demos.intervene_beta, mix_rng) if handovers is not None else None
+        labeller = ExpertLabeller(env, cfg.demos.expert) if cfg.demos.enabled and cfg.demos.label_agent else None
         obs = env.observation()
         t_loop = time.monotonic()
         last_print = t_loop
@@ -348,13 +341,6 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
             actions = learner.act(obs, eps, act_rng)
             te = time.perf_counter()
             labels = labeller.labels() if labeller is not None else None
-            if handovers is not None:
-                actions = np.where(expert_acts, labels, actions)
-                if not cfg.demos.label_agent:
-                    labels = np.where(expert_acts, labels, -1)  # the supervised loss on its own decisions only
-                intervened[0] += int(expert_acts.sum())
-                intervened[1] += cfg.n_envs
-                counters["intervened"] = counters.get("intervened", 0) + int(expert_acts.sum())
             next_obs, reward, terminated, truncated, infos = env.step(actions)
             timing["env"] += time.perf_counter() - te
             stored_next = next_obs.copy()
@@ -368,23 +354,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                                         ep["status"], ep["steps"], f"{ep['return']:.3f}", f"{eps:.4f}"])
                     if labeller is not None:
                         labeller.start(i)
-                    if handovers is not None:
-                        handovers[i].reset()
-            stored_terminated = terminated
-            if handovers is not None:
-                # Who acts next (a finished environment's Handover was reset above: its new episode).
-                next_handover = intervening(env, handovers)
-                penalty = cfg.demos.intervention_penalty
-                if penalty is not None:
-                    # The learner's run ends where the expert takes over, as a violation ends it in
-                    # the paper's training: its last transition is terminal and costs the penalty,
-                    # so being rescued is no cheaper than failing; the expert's segment is data.
-                    entering = next_handover & ~in_handover & ~(terminated | truncated)
-                    reward = np.where(entering, reward + penalty, reward)
-                    stored_terminated = terminated | entering
-                in_handover = next_handover
-                expert_acts = _expert_share(in_handover, cfg.demos.intervene_beta, mix_rng)
-            replay.add(obs, actions, reward, stored_next, stored_terminated, truncated, env_ids=np.arange(cfg.n_envs),
+            replay.add(obs, actions, reward, stored_next, terminated, truncated, env_ids=np.arange(cfg.n_envs),
                        labels=labels)
             obs = next_obs
             counters["decisions"] += cfg.n_envs
@@ -392,8 +362,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                 tl = time.perf_counter()
                 due = (counters["decisions"] - cfg.learning_starts) // cfg.decisions_per_update + 1 - counters["updates"]
                 for _ in range(max(0, due)):
-                    agent = replay.sample(cfg.batch_size - n_demo, step=counters["decisions"], gamma=cfg.learner.gamma)
-                    demo = demos.sample(n_demo, step=counters["decisions"], gamma=cfg.learner.gamma) if n_demo else None
+                    agent = replay.sample(cfg.batch_size - n_demo, step=counters["decisions"])
+                    demo = demos.sample(n_demo, step=counters["decisions"]) if n_demo else None
                     out = learner.update(mix(agent, demo))
                     losses.append((out["loss"], out["supervised"]))
                     replay.update_priorities(agent.indices, out["td"][:len(agent.action)])
@@ -409,10 +379,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                     f"{rate:.0f} decisions/s  env {timing['env'] / (now - t_loop):.0%} learn "
                     f"{timing['learn'] / (now - t_loop):.0%}"
                     + (f"  loss {np.mean([v[0] for v in losses]):.3f}" if losses else "")
-                    + (f" (supervised {np.mean([v[1] for v in losses]):.3f})" if losses and cfg.demos.enabled else "")
-                    + (f"  expert acts {intervened[0] / max(1, intervened[1]):.0%}" if handovers is not None else ""))
+                    + (f" (supervised {np.mean([v[1] for v in losses]):.3f})" if losses and cfg.demos.enabled else ""))
                 losses.clear()
-                intervened[:] = [0, 0]
                 last_print = now
                 train_csv.flush()
             if cfg.eval_every and counters["decisions"] >= counters["next_eval"]:
@@ -437,18 +405,181 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
     return run
 
 
+# -- recipes: a chain of runs and the ensemble that ends it -----------------------------------------
+
+RECIPE_DECISIONS_PER_S = 150.0
+"""Acting and learning rate of the DQfD regimes on 2 CPU cores (the shipped model's card), for
+the plan's estimate of wall time."""
+RECIPE_EVAL_S = 20.0
+"""Wall seconds of one greedy evaluation (16 episodes per scene, up to 5,000 steps), ditto."""
+RECIPE_UPDATE_S = 0.025
+"""Wall seconds of one pre-training update (batch 32, bf16), ditto."""
+
+
+def run_progress(run: Path, cfg: TrainConfig) -> int | None:
+    """Decisions the run's checkpoint has reached (None: it has none); CheckpointError when the
+    checkpoint was written with another config."""
+    path = Path(run) / "checkpoint.pt"
+    if not path.exists():
+        return None
+    return int(read_checkpoint(path, CHECKPOINT_FORMAT, "training", cfg.hash())["counters"]["decisions"])
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.1f} h"
+
+
+def plan_recipe(recipe: Recipe, runs: Path, threads: int | None = None) -> list[dict]:
+    """One row per stage (``stage``, ``config`` with its ``init_model`` under ``runs``, ``run``,
+    ``snapshots`` it will keep, ``progress``, ``done``, ``ready``: its init snapshot exists,
+    ``estimate_s``) after checking, before any training, that every stage's init snapshot is one
+    its earlier stage keeps and, where that stage is complete, exists (ValueError naming the
+    recipe and the stage otherwise)."""
+    rows: dict[str, dict] = {}
+    for st in recipe.stages:
+        where = f"recipe {recipe.path}: stage {st.name!r}"
+        init = ""
+        if st.init_stage is not None:
+            src = rows[st.init_stage]
+            if st.init_snapshot not in src["snapshots"]:
+                near = sorted(src["snapshots"], key=lambda d: (abs(d - st.init_snapshot), d))[:2]
+                scfg = src["config"]
+                raise ValueError(
+                    f"{where}: init.snapshot {st.init_snapshot:,}: stage {st.init_stage!r} ({scfg.regime}: an "
+                    f"evaluation every {scfg.eval_every:,} decisions over {scfg.n_envs} environments, to "
+                    f"{scfg.total_decisions:,}) keeps no snapshot at that count; nearest: "
+                    + ", ".join(f"{d:,}" for d in sorted(near)))
+            init = str(snapshot_path(src["run"], st.init_snapshot))
+            if src["done"] and not Path(init).is_file():
+                raise ValueError(f"{where}: init snapshot {init} does not exist, although stage {st.init_stage!r} "
+                                 f"is complete (was the run's snapshots folder cleared?)")
+        overrides = {"init_model": init} | ({"threads": threads} if threads is not None else {})
+        cfg = dataclasses.replace(st.config, **overrides)
+        run = Path(runs) / cfg.run_name
+        ready = not init or Path(init).is_file()
+        try:
+            progress = run_progress(run, cfg) if ready else None
+        except CheckpointError as err:
+            raise CheckpointError(f"{where}: {err}") from err
+        snaps = snapshot_decisions(cfg)
+        done = progress is not None and progress >= cfg.total_decisions
+        at = progress or 0
+        estimate = 0.0 if done else ((cfg.total_decisions - at) / RECIPE_DECISIONS_PER_S
+                                     + sum(1 for d in snaps if d > at or (d == 0 and progress is None)) * RECIPE_EVAL_S)
+        if not done and progress is None and cfg.demos.enabled:
+            estimate += cfg.demos.decisions / RECIPE_DECISIONS_PER_S + cfg.demos.pretrain_updates * RECIPE_UPDATE_S
+        rows[st.name] = {"stage": st, "config": cfg, "run": run, "snapshots": snaps, "progress": progress,
+                         "done": done, "ready": ready, "estimate_s": estimate}
+    return list(rows.values())
+
+
+def _ensemble_out(recipe: Recipe, runs: Path) -> Path | None:
+    if recipe.ensemble is None:
+        return None
+    out = Path(recipe.ensemble.out)
+    return out if out.is_absolute() else Path(runs) / out
+
+
+def print_plan(recipe: Recipe, rows: list[dict], runs: Path, log=print) -> None:
+    log(f"recipe {recipe.path}: {len(rows)} stage(s)" + (" and an ensemble" if recipe.ensemble else "")
+        + f", runs under {runs}/")
+    for i, r in enumerate(rows, 1):
+        st, cfg = r["stage"], r["config"]
+        start = f"from {st.init_stage}'s {st.init_snapshot:,} snapshot" if st.init_stage else "from scratch"
+        if r["done"]:
+            state = f"done ({r['progress']:,})"
+        elif r["progress"] is not None:
+            state = f"resumes at {r['progress']:,}"
+        else:
+            state = "new" if r["ready"] else f"after {st.init_stage}"
+        config_hash = cfg.hash() if r["ready"] else f"(with {st.init_stage}'s snapshot)"
+        log(f"  {i}. {st.name}: {cfg.regime} {start} to {cfg.total_decisions:,} decisions; {state}; "
+            f"~{_hours(r['estimate_s'])}; hash {config_hash}; {r['run']}")
+    out = _ensemble_out(recipe, runs)
+    if out is not None:
+        e = recipe.ensemble
+        log(f"  ensemble: the {e.top} best snapshots of {e.stage} by the trainer's evaluations"
+            + (f" from {e.from_decisions:,} decisions" if e.from_decisions else "")
+            + f" -> {out}" + (" (exists, kept)" if out.is_file() else ""))
+    total = sum(r["estimate_s"] for r in rows)
+    log(f"  estimated wall time left: {_hours(total)} (at ~{RECIPE_DECISIONS_PER_S:.0f} decisions/s and "
+        f"~{RECIPE_EVAL_S:.0f} s per evaluation, 2 CPU cores)")
+
+
+def run_recipe(recipe: Recipe | str, runs: Path, threads: int | None = None, plan_only: bool = False,
+               log=print) -> int:
+    """Run a recipe's stages in order and build its ensemble: a stage whose run reached its total
+    is skipped, an interrupted one resumes from its checkpoint, an existing ensemble file is kept.
+    Returns 0 when everything is done (or ``plan_only``), 1 when a stage was interrupted."""
+    if isinstance(recipe, str):
+        recipe = load_recipe(recipe)
+    runs = Path(runs)
+    rows = plan_recipe(recipe, runs, threads)
+    print_plan(recipe, rows, runs, log)
+    if plan_only:
+        return 0
+    for r in rows:
+        st, cfg, run = r["stage"], r["config"], r["run"]
+        if cfg.init_model and not Path(cfg.init_model).is_file():
+            raise ValueError(f"recipe {recipe.path}: stage {st.name!r}: init snapshot {cfg.init_model} does not "
+                             f"exist after stage {st.init_stage!r}")
+        progress = run_progress(run, cfg)
+        if progress is not None and progress >= cfg.total_decisions:
+            log(f"recipe: stage {st.name} ({cfg.run_name}) is done at {progress:,} decisions: skipped")
+            continue
+        log(f"recipe: stage {st.name}: {cfg.regime}" + (f" from {cfg.init_model}" if cfg.init_model else ""))
+        train(cfg, runs, log=log)
+        progress = run_progress(run, cfg) or 0
+        if progress < cfg.total_decisions:
+            log(f"recipe: stage {st.name} stopped at {progress:,} of {cfg.total_decisions:,} decisions; "
+                f"run the same command again to resume")
+            return 1
+    out = _ensemble_out(recipe, runs)
+    if out is not None:
+        if out.is_file():
+            log(f"recipe: ensemble {out} exists: kept")
+        else:
+            from herd_policy.model import save_ensemble
+            from herd_policy.snapshots import top_by_training_eval
+
+            e = recipe.ensemble
+            src = next(r for r in rows if r["stage"].name == e.stage)
+            members = top_by_training_eval(src["run"], e.top, e.from_decisions)
+            save_ensemble(out, members)
+            log(f"recipe: wrote {out}: mean Q of {len(members)} snapshots of {e.stage}: "
+                + ", ".join(m.name for m in members))
+    log("recipe: done")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="train", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", default="filter", help="regime name (share/herd_policy/config/train_<name>.yaml) or a YAML path")
+    ap.add_argument("--config", default=None,
+                    help="regime name (share/herd_policy/config/train_<name>.yaml) or a YAML path (default: filter)")
+    ap.add_argument("--recipe", default=None,
+                    help="run a recipe instead: `default` (the shipped model's chain, recipe_default.yaml) or a "
+                         "YAML path; resumable, completed stages are skipped")
+    ap.add_argument("--plan", action="store_true", help="with --recipe: print the plan (stages, totals, hashes, "
+                                                        "estimated time) and stop")
     ap.add_argument("--runs", default="runs", help="directory of runs (default: ./runs)")
     ap.add_argument("--seed", type=int, default=None, help="override the config's seed")
     ap.add_argument("--total-decisions", type=int, default=None, help="override the stopping point")
+    ap.add_argument("--init-model", default=None,
+                    help="override the config's init_model: fine-tune from this model file (its sha256 enters the hash)")
     ap.add_argument("--threads", type=int, default=None, help="override torch threads (1 on a busy machine)")
     ap.add_argument("--fresh", action="store_true", help="start over even if a checkpoint exists")
     args = ap.parse_args(argv)
     try:
-        cfg = load_train_config(args.config, seed=args.seed, total_decisions=args.total_decisions,
-                                threads=args.threads)
+        if args.recipe is not None:
+            clash = [f"--{k.replace('_', '-')}" for k in ("config", "seed", "total_decisions", "init_model")
+                     if getattr(args, k) is not None] + (["--fresh"] if args.fresh else [])
+            if clash:
+                raise ValueError(f"--recipe takes its regimes, totals and init models from the recipe; drop {clash}")
+            return run_recipe(args.recipe, Path(args.runs), threads=args.threads, plan_only=args.plan)
+        if args.plan:
+            raise ValueError("--plan goes with --recipe")
+        cfg = load_train_config(args.config or "filter", seed=args.seed, total_decisions=args.total_decisions,
+                                init_model=args.init_model, threads=args.threads)
         train(cfg, Path(args.runs), resume=not args.fresh)
     except (ValueError, OSError) as err:
         print(f"train: error: {err}", file=sys.stderr)

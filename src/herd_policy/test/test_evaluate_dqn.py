@@ -63,3 +63,18 @@ def test_the_cli_runs_a_dqn_model_with_epsilon(model, tmp_path):
     assert [(r["controller"], r["steps"]) for r in rows] == [("dqn", "20")]
     used = json.loads((out / "summary.json").read_text())["controller_params"]["dqn"]
     assert used["epsilon"] == 0.5 and used["model"].endswith("m.pt")
+
+
+def test_without_a_model_the_dqn_is_the_shipped_default(capsys):
+    from herd_policy.model import DEFAULT_MODEL, resolve_model_path
+
+    ctrl = DQNController()
+    assert ctrl.meta == DQNController(str(resolve_model_path(DEFAULT_MODEL))).meta
+    assert main(["--controller", "dqn", "--scenario", "open", "--episodes", "1", "--max-steps", "10",
+                 "--workers", "1"]) == 0
+    assert "| open | dqn | 1 |" in capsys.readouterr().out
+
+
+def test_a_missing_model_is_refused_naming_the_file(tmp_path, capsys):
+    assert main(["--controller", "dqn", "--model", str(tmp_path / "gone.pt"), "--episodes", "1"]) == 2
+    assert "gone.pt" in capsys.readouterr().err

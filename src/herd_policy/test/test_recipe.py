@@ -135,3 +135,8 @@ def test_the_cli_refuses_mixing_a_recipe_with_a_single_runs_options(tmp_path, ca
     assert main(["--recipe", "default", "--seed", "1", "--runs", str(tmp_path)]) == 2
     assert "drop ['--seed']" in capsys.readouterr().err
     assert main(["--config", "filter", "--plan"]) == 2
+    # a stage by hand: --init-model sets the regime's start
+    (tmp_path / "train_tiny.yaml").write_text(yaml.safe_dump(TINY))
+    assert main(["--config", str(tmp_path / "train_tiny.yaml"), "--init-model", str(tmp_path / "nope.pt"),
+                 "--runs", str(tmp_path / "runs")]) == 2
+    assert "model file not found: " in capsys.readouterr().err

@@ -4,7 +4,6 @@
 import dataclasses
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 
@@ -82,78 +81,6 @@ def test_dqfd_run_collects_pretrains_mixes_and_resumes(tmp_path):
         train(config_from_mapping({**dqfd, "total_decisions": 256}), tmp_path, log=lambda *_: None)
 
 
-def test_an_intervention_run_lets_the_expert_act_where_the_handover_says_and_labels_only_that(tmp_path):
-    import torch
-
-    from herd_policy.replay import PrioritizedReplay
-
-    # stall after 2 decisions without 5 px of progress: in 48 decisions per env the expert acts
-    cfg = config_from_mapping({**TINY, "regime": "smoke-intervene", "total_decisions": 192,
-                               "sim": {"episode": {"max_steps": 150, "violations": True, "violation_patience": 50}},
-                               "demos": {"expert": "simple", "decisions": 32, "pretrain_updates": 2,
-                                         "intervene": True, "intervene_params": {"stall_decisions": 2}}})
-    lines = []
-    run = train(cfg, tmp_path, log=lines.append)
-    counters = torch.load(run / "checkpoint.pt", weights_only=False)["counters"]
-    agent = PrioritizedReplay.load(run / "replay.npz")
-    labelled = agent.label[:agent.added] >= 0
-    assert 0 < counters["intervened"] == labelled.sum() < agent.added  # no DAgger: the expert's rows only
-    assert (agent.action[:agent.added][labelled] == agent.label[:agent.added][labelled]).all()  # it acted
-    assert any("interventions" in line and "stall_decisions=2" in line for line in lines)
-    # with a penalty, the learner's transition into each hand-over is terminal and pays it
-    pen = {**cfg.to_dict(), "regime": "smoke-intervene-penalty"}
-    pen["demos"] = {**pen["demos"], "intervention_penalty": -1000.0}
-    run = train(config_from_mapping(pen), tmp_path, log=lambda *_: None)
-    agent = PrioritizedReplay.load(run / "replay.npz")
-    n = agent.added
-    entering = agent.terminated[:n] & (agent.reward[:n] < -500)
-    assert entering.any() and (agent.label[:n][entering] < 0).all()  # the learner's own decisions
-    assert config_from_mapping(pen).hash() != cfg.hash()
-    # beta 0: the hand-overs (and their penalties) happen, but the learner keeps acting in them
-    mixed = {**pen, "regime": "smoke-intervene-beta0", "demos": {**pen["demos"], "intervene_beta": 0.0}}
-    run = train(config_from_mapping(mixed), tmp_path, log=lambda *_: None)
-    agent = PrioritizedReplay.load(run / "replay.npz")
-    n = agent.added
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["counters"]["intervened"] == 0
-    assert (agent.label[:n] < 0).all() and (agent.terminated[:n] & (agent.reward[:n] < -500)).any()
-    # beta 0.5: the expert takes some of them; the draws resume where they stopped
-    half = {**mixed, "regime": "smoke-intervene-beta", "demos": {**mixed["demos"], "intervene_beta": 0.5}}
-    run = train(config_from_mapping(half), tmp_path, log=lambda *_: None)
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["counters"]["intervened"] > 0
-    assert "mix" in torch.load(run / "checkpoint.pt", weights_only=False)["rngs"]
-    assert len({config_from_mapping(c).hash() for c in (pen, mixed, half)}) == 3
-    assert config_from_mapping({**pen, "demos": {**pen["demos"], "intervene_beta": 1.0}}).hash() == config_from_mapping(pen).hash()
-    for bad in (1.5, -0.1, float("nan"), True):
-        with pytest.raises(ValueError, match="intervene_beta"):
-            config_from_mapping({**pen, "demos": {**pen["demos"], "intervene_beta": bad}})
-    with pytest.raises(ValueError, match="intervene_beta needs demos.intervene"):
-        config_from_mapping({**TINY, "demos": {"expert": "simple", "intervene_beta": 0.5}})
-    with pytest.raises(ValueError, match="intervention_penalty"):
-        config_from_mapping({**TINY, "demos": {"expert": "simple", "intervention_penalty": -50.0}})
-    plain = config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32}})
-    assert plain.hash() == config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32,
-                                                                    "intervene": False}}).hash()
-    assert plain.hash() != config_from_mapping({**TINY, "demos": {"expert": "simple", "decisions": 32,
-                                                                    "intervene": True}}).hash()
-
-
-def test_an_n_step_dqfd_run_links_its_transitions_and_resumes(tmp_path):
-    import torch
-
-    from herd_policy.replay import PrioritizedReplay
-
-    nstep = {**TINY, "regime": "smoke-nstep", "total_decisions": 128, "replay": {"capacity": 256, "n_step": 3},
-             "demos": {"expert": "simple", "decisions": 48, "pretrain_updates": 4, "batch_fraction": 0.25}}
-    run = train(config_from_mapping(nstep), tmp_path, log=lambda *_: None)
-    agent, demos = PrioritizedReplay.load(run / "replay.npz"), PrioritizedReplay.load(run / "demos.npz")
-    for buf in (agent, demos):  # each environment's transitions are chained, episode by episode
-        assert buf.config.n_step == 3 and (buf.succ[:buf.added] >= 0).sum() >= buf.added // 2
-    _, last, _, disc = agent.n_step_returns(np.arange(64), 0.99)
-    assert (disc <= 0.99 + 1e-6).all() and (disc < 0.98).any() and (last != np.arange(64)).any()
-    train(config_from_mapping({**nstep, "total_decisions": 192}), tmp_path, log=lambda *_: None)
-    assert torch.load(run / "checkpoint.pt", weights_only=False)["counters"]["decisions"] == 192
-
-
 def test_resuming_with_a_different_config_is_refused(tmp_path):
     train(config_from_mapping({**TINY, "total_decisions": 64, "eval_every": 0}), tmp_path, log=lambda *_: None)
     other = config_from_mapping({**TINY, "total_decisions": 128, "eval_every": 0, "learner": {"lr": 3e-4}})
@@ -188,71 +115,34 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
     dqfd = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd.yaml"))
     assert dqfd.demos.expert == "complex" and dqfd.env == cfg.env and dqfd.sim == cfg.sim
     assert not cfg.demos.enabled
-    dagger = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dagger.yaml"))
-    assert dagger.init_model == "filter-dqfd.pt"
-    assert dagger.demos == dataclasses.replace(dqfd.demos, pretrain_updates=0)
-    assert not dagger.sim.episode.violations and dagger.learner == dqfd.learner and dagger.env == dqfd.env
     # The bf16 learning-curve check is filter-dqfd with one switch flipped, nothing else.
     bf16 = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16.yaml"))
     assert bf16.learner.bf16 and not dqfd.learner.bf16
     assert dataclasses.replace(bf16, regime=dqfd.regime, learner=dataclasses.replace(bf16.learner, bf16=False)) == dqfd
-    # The n-step check is the bf16 regime with 5-step returns, nothing else.
-    nstep = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-nstep-bf16.yaml"))
-    assert nstep.replay.n_step == 5 and bf16.replay.n_step == 1
-    assert dataclasses.replace(nstep, regime=bf16.regime, replay=dataclasses.replace(nstep.replay, n_step=1)) == bf16
-    # ... and the pixel check is the bf16 regime seeing sheep as pixels, rewards unchanged.
-    pixels = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-pixels-bf16.yaml"))
-    assert pixels.env.sheep_mode == "pixels" and bf16.env.sheep_mode == "circle"
-    assert dataclasses.replace(pixels, regime=bf16.regime, env=dataclasses.replace(pixels.env, sheep_mode="circle")) == bf16
-    # ... and the direct-expert check is the bf16 regime with the rule's steering law changed.
-    direct = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-direct-bf16.yaml"))
-    assert direct.demos.expert_params == {"steering": "direct"} and bf16.demos.expert_params == {}
-    assert dataclasses.replace(direct, regime=bf16.regime, demos=dataclasses.replace(direct.demos, expert_params={})) == bf16
-    assert direct.hash() != bf16.hash()
     # ... and the imitation-weight check fine-tunes the bf16 run with the supervised weight cut
     # to 1 and no pre-training, nothing else.
     w1 = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1.yaml"))
     assert w1.learner.margin_weight == 1.0 and bf16.learner.margin_weight == 10.0
-    assert w1.init_model.endswith("model_002150000.pt") and not bf16.init_model
-    assert dataclasses.replace(w1, regime=bf16.regime, init_model="",
+    assert not w1.init_model and not bf16.init_model  # a stage's start comes from the recipe (or --init-model)
+    assert dataclasses.replace(w1, regime=bf16.regime,
                                learner=dataclasses.replace(w1.learner, margin_weight=10.0),
                                demos=dataclasses.replace(w1.demos, pretrain_updates=10000)) == bf16
-    # ... and the free-episode check fine-tunes the w1 run where violations do not end episodes,
-    # with the penalty past a termination limit bounded and exploration held at its end value.
-    free = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-free.yaml"))
-    assert not free.sim.episode.violations and w1.sim.episode.violations
-    assert free.env.reward.termination_penalty == -10.0 and free.init_model.endswith("model_000900000.pt")
-    assert dataclasses.replace(free, regime=w1.regime, init_model=w1.init_model,
-                               sim=free.sim.replace(episode={"violations": True}),
-                               env=dataclasses.replace(free.env, reward=w1.env.reward), epsilon=w1.epsilon) == w1
-    # ... and the patience check differs from the free one only in ending episodes on violations
-    # that last over 100 steps, with the termination penalty back at w1's -50.
+    # ... and the patience regime (the shipped model's last stage) fine-tunes the w1 run's
+    # 900,000-decision snapshot in episodes where a crossed violation limit may last 100 steps,
+    # exploration held at 0.01.
     patience = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-patience.yaml"))
     assert patience.sim.episode.violations and patience.sim.episode.violation_patience == 100
-    assert patience.env.reward == w1.env.reward and patience.init_model == free.init_model
-    assert dataclasses.replace(patience, regime=free.regime, sim=free.sim, env=free.env) == free
-    # ... and the intervention check is the patience one with the expert acting where the
-    # dqn-fallback hand-over would (its default thresholds), a 500-step patience, and a later start.
-    intervene = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene.yaml"))
-    assert intervene.demos.intervene and not patience.demos.intervene and intervene.demos.intervene_params == {}
-    assert intervene.sim.episode.violation_patience == 500
-    assert intervene.init_model.endswith("w1-patience__seed0/snapshots/model_000325008.pt")
-    assert dataclasses.replace(intervene, regime=patience.regime, init_model=patience.init_model,
-                               sim=patience.sim, demos=patience.demos) == patience
-    penalty = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene-penalty.yaml"))
-    assert penalty.demos.intervention_penalty == -50.0 == penalty.env.reward.termination_penalty
-    assert dataclasses.replace(penalty, regime=intervene.regime,
-                               demos=dataclasses.replace(penalty.demos, intervention_penalty=None)) == intervene
-    # ... and the dots check is the penalty one seeing each sheep over the circle, nothing else.
-    dots = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene-penalty-dots.yaml"))
-    assert dots.env.sheep_mode == "circle+pixels" and penalty.env.sheep_mode == "circle"
-    assert dataclasses.replace(dots, regime=penalty.regime, env=dataclasses.replace(dots.env, sheep_mode="circle")) == penalty
-    # ... and the beta check is the dots one with the expert taking half of the hand-over decisions.
-    beta = load_train_config(str(Path(__file__).resolve().parents[1] / "config" / "train_filter-dqfd-bf16-w1-intervene-penalty-dots-beta.yaml"))
-    assert beta.demos.intervene_beta == 0.5 and dots.demos.intervene_beta == 1.0
-    assert dataclasses.replace(beta, regime=dots.regime, demos=dataclasses.replace(beta.demos, intervene_beta=1.0)) == dots
-    with pytest.raises(ValueError, match="no_such_gain"):
-        config_from_mapping({"demos": {"expert": "complex", "expert_params": {"no_such_gain": 1}}})
+    assert not patience.init_model
+    assert patience.epsilon(0) == patience.epsilon(10**6) == 0.01
+    assert dataclasses.replace(patience, regime=w1.regime,
+                               sim=patience.sim.replace(episode={"violation_patience": 0}), epsilon=w1.epsilon) == w1
+    with pytest.raises(ValueError, match="no-such-rule"):
+        config_from_mapping({"demos": {"expert": "no-such-rule"}})
+    # Options of removed regimes are unknown keys now, not silently ignored.
+    for section, key in (("replay", "n_step"), ("learner", "td_weight"), ("learner", "margin"),
+                         ("demos", "intervene"), ("demos", "expert_params")):
+        with pytest.raises(ValueError, match=key):
+            config_from_mapping({section: {key: 1}})
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"learning_rate": 1}))
     with pytest.raises(ValueError, match="unknown key"):
@@ -293,27 +183,176 @@ def test_a_missing_or_mismatched_init_model_is_refused_naming_the_file(tmp_path)
     pixels = {**TINY, "regime": "px", "env": {"sheep_mode": "pixels"}, "init_model": str(base / "model.pt")}
     with pytest.raises(ModelError, match="model.pt.*sheep_mode"):
         train(config_from_mapping(pixels), tmp_path / "b", log=lambda *_: None)
-    # The one view change allowed: a circle model may start a circle+pixels regime (the circle
-    # stays, the sheep squares are added), and only that way round.
-    dots = {**TINY, "regime": "dots", "total_decisions": 64, "eval_every": 0, "env": {"sheep_mode": "circle+pixels"},
-            "init_model": str(base / "model.pt")}
-    dots_run = train(config_from_mapping(dots), tmp_path / "c", log=lambda *_: None)
-    _, meta = load_model(dots_run / "model.pt")
-    assert meta["env"]["sheep_mode"] == "circle+pixels"
-    back = {**TINY, "regime": "back", "init_model": str(dots_run / "model.pt")}
-    with pytest.raises(ModelError, match="model.pt.*sheep_mode"):
-        train(config_from_mapping(back), tmp_path / "d", log=lambda *_: None)
 
 
-def test_the_shipped_models_regime_still_hashes_as_its_model_file_says():
-    """New training options left at their defaults must not change old regimes' hashes: the
-    shipped model's run stays resumable and its card's hash stays true."""
-    here = Path(__file__).resolve().parents[1]
-    _, meta = load_model(here / "models" / "filter-dqfd.pt")
-    assert load_train_config(str(here / "config" / "train_filter-dqfd.yaml")).hash() == meta["config_hash"]
-    # ... while using one changes it.
-    cfg = load_train_config(str(here / "config" / "train_filter-dqfd.yaml"))
-    tuned = dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, td_weight=0.1))
-    assert tuned.hash() != meta["config_hash"]
-    nstep = dataclasses.replace(cfg, replay=dataclasses.replace(cfg.replay, n_step=5))
-    assert nstep.hash() != meta["config_hash"]
+def test_the_hash_covers_every_learning_field_and_the_version_only():
+    """sha256 over the fully resolved config with CONFIG_VERSION, less NOT_HASHED: any field
+    that shapes learning changes it, at any value (no field enters "only when used")."""
+    import hashlib
+    import json
+
+    from herd_policy import train_config
+    from herd_policy.train_config import CONFIG_VERSION, NOT_HASHED, TrainConfig
+
+    cfg = TrainConfig()
+    plain = {k: v for k, v in cfg.to_dict().items() if k not in NOT_HASHED}
+    assert cfg.hash() == hashlib.sha256(json.dumps({**plain, "config_version": CONFIG_VERSION},
+                                                   sort_keys=True).encode()).hexdigest()[:16]
+    assert set(NOT_HASHED) == {"total_decisions", "checkpoint_every_s", "threads"}
+    for key, value in (("total_decisions", 5), ("checkpoint_every_s", 1.0), ("threads", 1)):
+        assert dataclasses.replace(cfg, **{key: value}).hash() == cfg.hash(), key
+    changed = [dataclasses.replace(cfg, seed=1), dataclasses.replace(cfg, regime="other"),
+               dataclasses.replace(cfg, eval_episodes=9),
+               dataclasses.replace(cfg, learner=dataclasses.replace(cfg.learner, margin_weight=2.0)),
+               dataclasses.replace(cfg, demos=dataclasses.replace(cfg.demos, expert="complex")),
+               dataclasses.replace(cfg, replay=dataclasses.replace(cfg.replay, capacity=1000)),
+               dataclasses.replace(cfg, env=dataclasses.replace(cfg.env, frame_stack=2)),
+               # options at their defaults are in the hash too: stating the default changes nothing,
+               # another value (0 included) changes it
+               dataclasses.replace(cfg, sim=cfg.sim.replace(episode={"violation_patience": 100}))]
+    hashes = {c.hash() for c in changed}
+    assert len(hashes) == len(changed) and cfg.hash() not in hashes
+    try:  # the version is part of it
+        train_config.CONFIG_VERSION = CONFIG_VERSION + 1
+        bumped = cfg.hash()
+    finally:
+        train_config.CONFIG_VERSION = CONFIG_VERSION
+    assert bumped != cfg.hash() and CONFIG_VERSION >= 2
+    # A shipped regime's hash follows its resolved values, not how its files are layered.
+    here = Path(__file__).resolve().parents[1] / "config"
+    w1 = load_train_config(str(here / "train_filter-dqfd-bf16-w1.yaml"))
+    flat = config_from_mapping(w1.to_dict())
+    assert flat == w1 and flat.hash() == w1.hash()
+
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def test_the_base_regime_states_the_dataclass_defaults():
+    from herd_policy.train_config import TrainConfig
+    from herd_policy.demos import DemoConfig
+    from herd_policy.dqn import EpsilonSchedule, LearnerConfig
+    from herd_policy.replay import ReplayConfig
+
+    assert load_train_config(str(CONFIG / "train_base.yaml")) == TrainConfig()
+    # ... every field of the trainer's own sections, not a subset that happens to agree
+    data = yaml.safe_load((CONFIG / "train_base.yaml").read_text())
+    assert "extends" not in data
+    assert set(data) == {f.name for f in dataclasses.fields(TrainConfig)}
+    for section, cls in (("learner", LearnerConfig), ("replay", ReplayConfig), ("epsilon", EpsilonSchedule),
+                         ("demos", DemoConfig)):
+        assert set(data[section]) == {f.name for f in dataclasses.fields(cls)}, section
+
+
+# What the five regime files said before they were layered (commit d7f5dfe: each file stated
+# every value), less init_model (a recipe stage's start now, not a regime's): the layered files
+# must resolve to exactly these.
+_FLAT_COMMON = {
+    "seed": 0, "total_decisions": 2000000, "n_envs": 16, "decisions_per_update": 4, "batch_size": 32,
+    "eval_max_steps": 5000, "eval_seed": 1000000, "checkpoint_every_s": 600, "threads": 2,
+    "env": {"scenarios": ["filter-0", "filter-1"], "sheep_mode": "circle"},
+    "replay": {"capacity": 20000, "alpha": 0.6, "beta_start": 0.4, "beta_end": 1.0, "beta_steps": 1000000},
+}
+_FLAT_SIM = {"n_sheep": 3, "episode": {"max_steps": 6000, "frame_skip": 5, "violations": True},
+             "randomization": {"separation": {"low": 0.5, "high": 1.5}, "alignment": {"low": 2.0, "high": 4.0},
+                               "cohesion": {"low": 3.0, "high": 7.0}, "fear": None}}
+_FLAT_LEARNER = {"lr": 0.0001, "gamma": 0.99, "target_sync": 2000, "fused_adam": True, "channels_last": True}
+_FLAT_DQFD_EPS = {"start": 0.1, "mid": 0.05, "end": 0.01, "mid_step": 50000, "end_step": 200000}
+_FLAT_DEMOS = {"expert": "complex", "decisions": 50000, "batch_fraction": 0.25, "label_agent": True}
+FLAT_REGIMES = {
+    "filter": {"regime": "filter", "learning_starts": 5000, "eval_every": 50000, "eval_episodes": 8,
+               "sim": _FLAT_SIM, "learner": _FLAT_LEARNER,
+               "epsilon": {"start": 1.0, "mid": 0.5, "end": 0.02, "mid_step": 50000, "end_step": 200000}},
+    "filter-dqfd": {"regime": "filter-dqfd", "learning_starts": 2000, "eval_every": 25000, "eval_episodes": 16,
+                    "sim": _FLAT_SIM, "epsilon": _FLAT_DQFD_EPS,
+                    "learner": {**_FLAT_LEARNER, "supervised": "softmax", "temperature": 1.0, "margin_weight": 10.0},
+                    "demos": {**_FLAT_DEMOS, "pretrain_updates": 10000}},
+    "filter-dqfd-bf16": {"regime": "filter-dqfd-bf16", "learning_starts": 2000, "eval_every": 25000,
+                         "eval_episodes": 16, "sim": _FLAT_SIM, "epsilon": _FLAT_DQFD_EPS,
+                         "learner": {**_FLAT_LEARNER, "bf16": True, "supervised": "softmax", "temperature": 1.0,
+                                     "margin_weight": 10.0},
+                         "demos": {**_FLAT_DEMOS, "pretrain_updates": 10000}},
+    "filter-dqfd-bf16-w1": {"regime": "filter-dqfd-bf16-w1", "learning_starts": 2000, "eval_every": 25000,
+                            "eval_episodes": 16, "sim": _FLAT_SIM, "epsilon": _FLAT_DQFD_EPS,
+                            "learner": {**_FLAT_LEARNER, "bf16": True, "supervised": "softmax", "temperature": 1.0,
+                                        "margin_weight": 1.0},
+                            "demos": {**_FLAT_DEMOS, "pretrain_updates": 0}},
+    "filter-dqfd-bf16-w1-patience": {
+        "regime": "filter-dqfd-bf16-w1-patience", "learning_starts": 2000, "eval_every": 25000, "eval_episodes": 16,
+        "sim": {**_FLAT_SIM, "episode": {"max_steps": 6000, "frame_skip": 5, "violations": True,
+                                         "violation_patience": 100}},
+        "epsilon": {"start": 0.01, "mid": 0.01, "end": 0.01, "mid_step": 1, "end_step": 2},
+        "learner": {**_FLAT_LEARNER, "bf16": True, "supervised": "softmax", "temperature": 1.0, "margin_weight": 1.0},
+        "demos": {**_FLAT_DEMOS, "pretrain_updates": 0}},
+}
+
+
+@pytest.mark.parametrize("regime", sorted(FLAT_REGIMES))
+def test_the_layered_regimes_resolve_to_the_values_their_flat_files_had(regime):
+    assert load_train_config(str(CONFIG / f"train_{regime}.yaml")) == config_from_mapping(
+        {**_FLAT_COMMON, **FLAT_REGIMES[regime]})
+
+
+def test_each_regime_file_extends_one_and_states_only_what_it_changes():
+    from herd_policy.train_config import regime_layers
+
+    parents = {"filter": "base", "filter-dqfd": "filter", "filter-dqfd-bf16": "filter-dqfd",
+               "filter-dqfd-bf16-w1": "filter-dqfd-bf16", "filter-dqfd-bf16-w1-patience": "filter-dqfd-bf16-w1"}
+    for regime, parent in parents.items():
+        assert yaml.safe_load((CONFIG / f"train_{regime}.yaml").read_text())["extends"] == parent
+        *above, (_, own) = regime_layers(str(CONFIG / f"train_{regime}.yaml"))
+        assert [p.name for p, _ in above][-1] == f"train_{parent}.yaml" and above[0][0].name == "train_base.yaml"
+        inherited = config_from_mapping(_merged(above))
+
+        def leaves(d, prefix=()):
+            for k, v in d.items():
+                yield from leaves(v, prefix + (k,)) if isinstance(v, dict) else [(prefix + (k,), v)]
+
+        plain = inherited.to_dict()
+        for key, value in leaves(own):  # no restated value: each one differs from what it inherits
+            got = plain
+            for k in key:
+                got = got[k] if isinstance(got, dict) else None
+            assert got != value, f"train_{regime}.yaml restates {'.'.join(key)}: {value!r}"
+
+
+def _merged(layers):
+    from herd_policy.train_config import deep_merge
+
+    data = {}
+    for _, layer in layers:
+        data = deep_merge(data, layer)
+    return data
+
+
+def test_layering_merges_deeply_and_refuses_unknown_parents_and_cycles(tmp_path):
+    (tmp_path / "train_a.yaml").write_text(yaml.safe_dump({
+        "extends": str(CONFIG / "train_filter-dqfd-bf16-w1-patience.yaml"), "regime": "a",
+        "sim": {"episode": {"max_steps": 3000}}, "learner": {"lr": 0.0003}}))
+    (tmp_path / "train_b.yaml").write_text(yaml.safe_dump({"extends": "a", "regime": "b", "sim": {"n_sheep": 4}}))
+    patience = load_train_config(str(CONFIG / "train_filter-dqfd-bf16-w1-patience.yaml"))
+    b = load_train_config(str(tmp_path / "train_b.yaml"))  # `a` is found next to b
+    assert b.sim.episode.max_steps == 3000 and b.sim.episode.violation_patience == 100  # merged, not replaced
+    assert b.sim.n_sheep == 4 and b.sim.randomization == patience.sim.randomization
+    assert b.learner.lr == 0.0003 and b.learner.bf16 and b.learner.margin_weight == 1.0
+    assert dataclasses.replace(b, regime=patience.regime, learner=patience.learner, sim=patience.sim) == patience
+    # overrides (the CLI's) apply to the resolved config
+    assert load_train_config(str(tmp_path / "train_b.yaml"), seed=3, init_model="x.pt").init_model == "x.pt"
+
+    (tmp_path / "train_c.yaml").write_text(yaml.safe_dump({"extends": "no-such-regime", "regime": "c"}))
+    with pytest.raises(ValueError, match=r"train_c\.yaml: extends 'no-such-regime'.*train_no-such-regime\.yaml"):
+        load_train_config(str(tmp_path / "train_c.yaml"))
+    (tmp_path / "train_d.yaml").write_text(yaml.safe_dump({"extends": "e"}))
+    (tmp_path / "train_e.yaml").write_text(yaml.safe_dump({"extends": "d"}))
+    with pytest.raises(ValueError, match=r"train_d\.yaml: 'extends' makes a cycle: .*train_d\.yaml -> .*train_e\.yaml"
+                                         r" -> .*train_d\.yaml"):
+        load_train_config(str(tmp_path / "train_d.yaml"))
+    # an error in a parent names the parent, not the file that extends it
+    (tmp_path / "train_f.yaml").write_text(yaml.safe_dump({"extends": str(CONFIG / "train_base.yaml"),
+                                                           "learner": {"lr_typo": 1}}))
+    (tmp_path / "train_g.yaml").write_text(yaml.safe_dump({"extends": "f", "regime": "g"}))
+    with pytest.raises(ValueError, match=r"train_f\.yaml: unknown key.*lr_typo"):
+        load_train_config(str(tmp_path / "train_g.yaml"))
+    (tmp_path / "train_base.yaml").write_text(yaml.safe_dump({"extends": "filter"}))
+    with pytest.raises(ValueError, match="base regime extends nothing"):
+        load_train_config(str(tmp_path / "train_base.yaml"))
