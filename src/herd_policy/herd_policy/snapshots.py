@@ -133,8 +133,8 @@ def main(argv=None) -> int:
         p.add_argument("--from-decisions", type=int, default=0, help="only snapshots at or after this many decisions")
         p.add_argument("--episodes", type=int, default=32, help="held-out episodes per scenario")
         p.add_argument("--seed", type=int, default=2_000_000, help="first held-out seed")
-        p.add_argument("--max-steps", type=int, default=5_000)
-        p.add_argument("--fear", type=float, default=15.0)
+        p.add_argument("--max-steps", type=int, default=None, help="step limit (default: the sim config's, 5000)")
+        p.add_argument("--fear", type=float, default=None, help="fixed fear (default: the sim config's, 15)")
         p.add_argument("--scenario", default="filter-0,filter-1")
         if name == "score":
             p.add_argument("--workers", type=int, default=2)
@@ -145,6 +145,11 @@ def main(argv=None) -> int:
             p.add_argument("--members", nargs="+", default=None, help="model files to average (instead of --top)")
             p.add_argument("--out", required=True, help="ensemble model file to write")
     args = ap.parse_args(argv)
+    from herd_sim.evaluate import build_config
+
+    defaults = build_config()  # unset options: the sim config's values, recorded as such in scores.csv
+    args.max_steps = defaults.episode.max_steps if args.max_steps is None else args.max_steps
+    args.fear = defaults.sheep.fear if args.fear is None else args.fear
     scenarios = [s.strip() for s in args.scenario.split(",") if s.strip()]
     try:
         if args.episodes < 1:

@@ -262,7 +262,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--controller", default="all",
                    help="installed controller name(s), comma separated, or all: every installed controller "
-                        "that needs no --model (default)")
+                        "that takes no model file (default)")
     p.add_argument("--scenario", default="filter-0", help="scenario kind(s), comma separated")
     p.add_argument("--episodes", type=int, default=200, help="episodes per scenario and controller")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0 (episode i: seed + i)")

@@ -44,7 +44,7 @@ def test_cli_runs_an_installed_controller_writes_results_and_pictures(toy_instal
     assert (out / "open_toy_seed5.png").stat().st_size > 0
 
 
-def test_all_means_every_installed_controller_that_needs_no_model(toy_installed, tmp_path, capsys):
+def test_all_means_every_installed_controller_that_takes_no_model_file(toy_installed, tmp_path, capsys):
     from herd_sim.controllers import available, takes
 
     assert main(["--controller", "all", "--scenario", "open", "--episodes", "1", "--max-steps", "5",
