@@ -160,7 +160,8 @@ def test_the_cli_runs_it_with_the_model_and_records_its_parameters(tmp_path):
     torch.manual_seed(0)
     model = save_model(tmp_path / "m.pt", QNetwork(), EnvConfig(), {"regime": "test"}, "abc", 1)
     assert isinstance(make_controller("dqn-fallback", model=str(model)), DQNWithFallback)
-    assert main(["--controller", "dqn-fallback", "--episodes", "1"]) == 2  # no --model
+    # no --model: the shipped default drives (its loading is checked before any episode)
+    assert main(["--controller", "dqn-fallback", "--episodes", "1", "--max-steps", "10", "--workers", "1"]) == 0
     out = tmp_path / "eval"
     assert main(["--controller", "dqn,dqn-fallback", "--model", str(model), "--scenario", "filter-0",
                  "--episodes", "1", "--max-steps", "20", "--workers", "1", "--out", str(out)]) == 0
