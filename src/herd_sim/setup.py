@@ -16,6 +16,7 @@ CONSOLE_SCRIPTS = [
     # Any installed controller (herd.controllers entry points) as a node, and the batched evaluator.
     "controller = herd_sim.controller_node:main",
     "evaluate = herd_sim.evaluate:main",
+    "experiments = herd_sim.experiments:main",
 ]
 
 setup(

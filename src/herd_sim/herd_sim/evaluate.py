@@ -47,11 +47,13 @@ PAPER_SUCCESS = {  # FACTS.md, "Results to beat", fear 15
 
 
 def build_config(max_steps: int | None = None, fear: float | None = None, n_sheep: int | None = None,
-                 sim_config: str | None = None):
+                 sim_config: str | None = None, sheep: dict | None = None, randomization: dict | None = None):
     """The SimConfig of an evaluation: the sim YAML (default: ``SimConfig()``, whose values are
     share/herd_sim/config/sim.yaml's) with the options that are given (None = the config's
-    value); a given fear is fixed (its randomization is switched off)."""
-    from herd_sim.params import load_config
+    value). ``sheep`` fixes behaviour coefficients (e.g. ``{"separation": 0.5, "cohesion": 7.5}``)
+    and ``fear`` is ``sheep={"fear": ...}``; a fixed coefficient's randomization is switched off.
+    ``randomization`` draws coefficients per episode instead: ``{"fear": {"low": 13, "high": 17}}``."""
+    from herd_sim.params import BehaviorRandomization, Range, load_config
 
     cfg = load_config(sim_config)
     changes: dict = {}
@@ -59,20 +61,38 @@ def build_config(max_steps: int | None = None, fear: float | None = None, n_shee
         changes["episode"] = {"max_steps": int(max_steps)}
     if n_sheep is not None:
         changes["n_sheep"] = int(n_sheep)
+    fixed = dict(sheep or {})
     if fear is not None:
-        changes["sheep"] = {"fear": float(fear)}
-        changes["randomization"] = {"fear": None}
+        fixed["fear"] = float(fear)
+    if fixed:
+        changes["sheep"] = {k: float(v) for k, v in fixed.items()}
+    ranges = {f: getattr(cfg.randomization, f) for f in ("separation", "alignment", "cohesion", "fear")}
+    for name in fixed:
+        if name in ranges:
+            ranges[name] = None
+    for name, r in (randomization or {}).items():
+        if name not in ranges:
+            raise ValueError(f"randomization of {name!r} is not possible; choose from {sorted(ranges)}")
+        ranges[name] = None if r is None else Range(**r)
+    changes["randomization"] = BehaviorRandomization(**ranges)
     return cfg.replace(**changes)
 
 
-def _worker(job: dict) -> list[dict]:
-    """Run every controller on one chunk of seeds of one scenario; rows of results."""
-    from herd_sim.control import run_episodes
-    from herd_sim.episode import make_episode
-    from herd_sim.controllers import make_controller
+def run_chunk(job: dict) -> list[dict]:
+    """Run every controller of ``job`` on one chunk of seeds of one scenario; rows of results.
 
-    cfg = build_config(job["max_steps"], job["fear"], job["n_sheep"], job["sim_config"])
-    episodes = [make_episode(job["scenario"], s, cfg) for s in job["seeds"]]
+    ``job``: ``scenario``, ``options`` (scenario options, e.g. ``{"gaps": 2}``), ``sim``
+    (:func:`build_config` keywords), ``seeds``, ``controllers``, ``params`` (per controller) and
+    ``registered`` (run-time registrations to repeat in a worker process)."""
+    from herd_sim.control import run_episodes
+    from herd_sim.controllers import make_controller, register
+    from herd_sim.episode import make_episode
+
+    for name, target in job.get("registered", {}).items():
+        register(name, target)
+    cfg = build_config(**job.get("sim", {}))
+    options = dict(job.get("options") or {})
+    episodes = [make_episode(job["scenario"], s, cfg, **options) for s in job["seeds"]]
     rows = []
     for name in job["controllers"]:
         made = []
@@ -90,12 +110,15 @@ def _worker(job: dict) -> list[dict]:
             row = asdict(r)
             row.pop("behavior", None)
             row.update(controller=name, fear=None if cfg.randomization.fear is not None else cfg.sheep.fear,
-                       max_steps=cfg.episode.max_steps,
+                       separation=None if cfg.randomization.separation is not None else cfg.sheep.separation,
+                       cohesion=None if cfg.randomization.cohesion is not None else cfg.sheep.cohesion,
+                       max_steps=cfg.episode.max_steps, options=dict(options),
                        stop_turns=int(getattr(c, "stop_turns", 0)),
                        modes=dict(getattr(c, "mode_counts", {})), wall_s=wall / max(len(results), 1))
             rows.append(row)
-        print(f"[worker {os.getpid()}] {job['scenario']} {name}: {len(results)} episodes in {wall:.1f} s",
-              file=sys.stderr, flush=True)
+        if not job.get("quiet"):
+            print(f"[worker {os.getpid()}] {job['scenario']} {name}: {len(results)} episodes in {wall:.1f} s",
+                  file=sys.stderr, flush=True)
     return rows
 
 
@@ -154,13 +177,14 @@ def format_table(summary: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _picture(scenario: str, name: str, seed: int, cfg, overrides: dict, png_dir: Path, expected: dict | None) -> str:
+def _picture(scenario: str, name: str, seed: int, cfg, overrides: dict, png_dir: Path, expected: dict | None,
+             options: dict | None = None) -> str:
     from herd_sim.control import run_episodes
     from herd_sim.episode import make_episode
     from herd_sim.plot import plot_run
     from herd_sim.controllers import make_controller
 
-    episode = make_episode(scenario, seed, cfg)
+    episode = make_episode(scenario, seed, cfg, **(options or {}))
     results, traces = run_episodes([episode], lambda: make_controller(name, **overrides), cfg, record=True)
     r = results[0]
     note = ""
@@ -211,25 +235,44 @@ def _sigterm_as_exit():
 
 def evaluate(controllers: list[str], scenarios: list[str], episodes: int, seed: int, max_steps: int | None,
              fear: float | None, workers: int, n_sheep: int | None = None, sim_config: str | None = None,
-             params: dict[str, dict] | None = None) -> list[dict]:
-    """Run the evaluation; returns the per-episode rows (ordered by scenario, controller, seed)."""
+             params: dict[str, dict] | None = None, options: dict | None = None,
+             sheep: dict | None = None) -> list[dict]:
+    """Run the evaluation; returns the per-episode rows (ordered by scenario, controller, seed).
+
+    ``options``: scenario options (``gaps``, ``density``, ...); ``sheep``: fixed behaviour
+    coefficients (:func:`build_config`)."""
+    from herd_sim.controllers import _RUNTIME
+
     params = params or {}
     seeds = [seed + i for i in range(episodes)]
     workers = max(1, min(workers, episodes))
-    jobs = [dict(scenario=sc, seeds=seeds[w::workers], controllers=controllers, max_steps=max_steps,
-                 fear=fear, n_sheep=n_sheep, sim_config=sim_config, params=params)
+    sim = dict(max_steps=max_steps, fear=fear, n_sheep=n_sheep, sim_config=sim_config, sheep=sheep)
+    jobs = [dict(scenario=sc, options=options or {}, seeds=seeds[w::workers], controllers=controllers, sim=sim,
+                 params=params, registered=dict(_RUNTIME))
             for sc in scenarios for w in range(workers)]
     if workers == 1:
-        parts = [_worker(j) for j in jobs]
+        parts = [run_chunk(j) for j in jobs]
     else:
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         with mp.get_context("spawn").Pool(workers) as pool, _sigterm_as_exit():
-            parts = pool.map(_worker, jobs, chunksize=1)
+            parts = pool.map(run_chunk, jobs, chunksize=1)
     rows = [r for part in parts for r in part]
     order = {(sc, c): k for k, (sc, c) in enumerate((sc, c) for sc in scenarios for c in controllers)}
     rows.sort(key=lambda r: (order[(r["scenario"], r["controller"])], r["seed"]))
     return rows
+
+
+def check_options(scenarios: list[str], options: dict, seed: int = 0) -> None:
+    """ValueError unless every scenario takes every option (one scene is generated to check the
+    values too), naming the scenario and the options it allows."""
+    from herd_sim.scenarios import make_scene
+
+    for sc in scenarios:
+        try:
+            make_scene(sc, seed, **options)
+        except ValueError as err:
+            raise ValueError(f"scenario {sc!r} with {options}: {err}") from err
 
 
 def controller_params(names: list[str], params: dict[str, dict]) -> dict[str, dict]:
@@ -271,6 +314,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fear", type=float, default=None,
                    help="sheep fear coefficient, fixed (default: the sim config's sheep.fear, 15)")
     p.add_argument("--n-sheep", type=int, default=None, help="sheep per episode (default: the sim config's, 3)")
+    p.add_argument("--separation", type=float, default=None, help="separation coefficient, fixed (default: the config's)")
+    p.add_argument("--cohesion", type=float, default=None, help="cohesion coefficient, fixed (default: the config's)")
+    p.add_argument("--gaps", type=int, default=None,
+                   help="fences-3 / fences-4: layers with a gap (default: random per scene)")
+    p.add_argument("--density", type=float, default=None,
+                   help="random: obstacle density in [0, 1] (default: random per scene)")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument("--png", default=None, help="folder for one trajectory picture per controller")
     p.add_argument("--out", default=None, help="folder for episodes.csv/json and summary (default: --png)")
@@ -324,7 +373,10 @@ def main(argv: list[str] | None = None) -> int:
                 make_controller(n, **params.get(n, {}))
             except (TypeError, ValueError, OSError) as err:
                 raise ValueError(f"controller {n!r}: {err}") from err
-        cfg = build_config(args.max_steps, args.fear, args.n_sheep, args.sim_config)
+        sheep = {k: v for k, v in (("separation", args.separation), ("cohesion", args.cohesion)) if v is not None}
+        options = {k: v for k, v in (("gaps", args.gaps), ("density", args.density)) if v is not None}
+        cfg = build_config(args.max_steps, args.fear, args.n_sheep, args.sim_config, sheep=sheep)
+        check_options(scenarios, options, args.seed)
     except ValueError as err:
         print(f"evaluate: error: {err}", file=sys.stderr)
         return 2
@@ -332,7 +384,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "evaluate " + " ".join(sys.argv[1:] if argv is None else argv)
     t0 = time.perf_counter()
     rows = evaluate(names, scenarios, args.episodes, args.seed, args.max_steps, args.fear, args.workers,
-                    args.n_sheep, args.sim_config, params)
+                    args.n_sheep, args.sim_config, params, options=options, sheep=sheep)
     summary = summarize(rows)
     wall = time.perf_counter() - t0
     print(format_table(summary))
@@ -344,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
         for sc in scenarios:
             for n in names:
                 first = next((r for r in rows if r["scenario"] == sc and r["controller"] == n and r["seed"] == args.seed), None)
-                print("picture:", _picture(sc, n, args.seed, cfg, params.get(n, {}), Path(args.png), first))
+                print("picture:", _picture(sc, n, args.seed, cfg, params.get(n, {}), Path(args.png), first, options))
     return 0
 
 

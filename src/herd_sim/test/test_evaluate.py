@@ -114,3 +114,14 @@ def test_sigterm_ends_the_worker_processes_too(toy_site):
     while any(_alive(w) for w in workers) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert not any(_alive(w) for w in workers), "workers outlived the terminated evaluation"
+
+
+def test_scenario_options_reach_the_scenes_and_are_checked(toy_installed, tmp_path, capsys):
+    assert main(["--controller", "toy", "--scenario", "fences-4", "--gaps", "3", "--episodes", "1",
+                 "--max-steps", "5", "--workers", "1", "--out", str(tmp_path)]) == 0
+    rows = json.loads((tmp_path / "episodes.json").read_text())
+    assert rows[0]["options"] == {"gaps": 3}
+    assert main(["--controller", "toy", "--scenario", "filter-0", "--gaps", "3", "--episodes", "1"]) == 2
+    assert "unknown option(s) ['gaps'] for filter-0" in capsys.readouterr().err
+    assert main(["--controller", "toy", "--scenario", "random", "--density", "1.5", "--episodes", "1"]) == 2
+    assert "density must be in [0, 1]" in capsys.readouterr().err
