@@ -232,9 +232,17 @@ def plan_jobs(settings: list[Setting], controllers: list[str], params: dict[str,
     return jobs
 
 
-def run_jobs(jobs: list[dict], out_csv: Path, workers: int, progress: bool | None = None) -> int:
-    """Run ``jobs`` (``workers`` processes), appending each job's rows to ``out_csv`` as it ends;
-    returns the number of rows written."""
+BACKENDS = ("local", "ray")
+
+
+def run_jobs(jobs: list[dict], out_csv: Path, workers: int, progress: bool | None = None,
+             backend: str = "local", address: str | None = None) -> int:
+    """Run ``jobs``, appending each job's rows to ``out_csv`` as it ends; returns the number of
+    rows written. ``backend`` "local": ``workers`` processes of this machine (1 = in this
+    process); "ray": Ray tasks on a local Ray started with ``workers`` CPUs, or on the cluster
+    at ``address`` (``ray://host:10001`` or ``auto``). The rows are the same either way."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     _drop_cut_off_line(out_csv)
     new_file = not out_csv.is_file() or out_csv.stat().st_size == 0
@@ -245,17 +253,23 @@ def run_jobs(jobs: list[dict], out_csv: Path, workers: int, progress: bool | Non
         writer = csv.DictWriter(f, fieldnames=ROW_FIELDS)
         if new_file:
             writer.writeheader()
-        if workers <= 1:
+        from herd_sim.evaluate import _sigterm_as_exit
+
+        stop = lambda: None  # noqa: E731
+        if backend == "ray":
+            results, stop = _ray_results(jobs, workers, address)
+        elif workers <= 1:
             results = map(_job_rows, jobs)
-            pool = None
         else:
             os.environ.setdefault("OMP_NUM_THREADS", "1")
             os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
             pool = mp.get_context("spawn").Pool(workers)
             results = pool.imap_unordered(_job_rows, jobs)
-        try:
-            from herd_sim.evaluate import _sigterm_as_exit
 
+            def stop():
+                pool.terminate()
+                pool.join()
+        try:
             with _sigterm_as_exit():
                 for rows in results:
                     writer.writerows(rows)
@@ -264,10 +278,42 @@ def run_jobs(jobs: list[dict], out_csv: Path, workers: int, progress: bool | Non
                     bar.update(len(rows))
         finally:
             bar.close()
-            if pool is not None:
-                pool.terminate()
-                pool.join()
+            stop()
     return written
+
+
+def _ray_results(jobs: list[dict], workers: int, address: str | None):
+    """Each job as a Ray task; yields their rows as they finish, and a stop function."""
+    try:
+        import ray
+    except ImportError as err:
+        raise ValueError("--backend ray needs the ray package (pip install ray)") from err
+    started = not ray.is_initialized()
+    if started:
+        # Workers import what this process imports: the same sys.path (a cluster's nodes need the
+        # workspace installed at the same paths, or a runtime_env of their own).
+        env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
+                            "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}}
+        if address:
+            ray.init(address=address, runtime_env=env, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, runtime_env=env, include_dashboard=False, log_to_driver=False)
+    task = ray.remote(num_cpus=1)(_job_rows)
+    pending = [task.remote(j) for j in jobs]
+
+    def results():
+        nonlocal pending
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+
+    def stop():
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        if started:
+            ray.shutdown()
+
+    return results(), stop
 
 
 def _drop_cut_off_line(path: Path) -> None:
@@ -484,7 +530,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--learned", default="dqn", help="the controller(s) --model drives (default dqn)")
     p.add_argument("--only", default=None, help="comma-separated experiment names of the suite to run")
     p.add_argument("--out", default="out/paper", help="output folder (episodes.csv is resumed from there)")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2, help="processes (local) or CPUs of a local Ray")
+    p.add_argument("--backend", choices=BACKENDS, default="local",
+                   help="local: a process pool on this machine (default); ray: Ray tasks")
+    p.add_argument("--address", default=None,
+                   help="with --backend ray: a running Ray cluster (ray://HEAD:10001, or auto); default a local Ray")
     p.add_argument("--plan", action="store_true", help="print what would run and stop")
     p.add_argument("--report-only", action="store_true", help="rebuild summary, figures and paper.md from episodes.csv")
     return p
@@ -528,6 +578,8 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"controller {n!r}: {err}") from err
         if args.workers < 1:
             raise ValueError(f"--workers must be >= 1, got {args.workers}")
+        if args.address and args.backend != "ray":
+            raise ValueError("--address needs --backend ray")
     except ValueError as err:
         print(f"experiments: error: {err}", file=sys.stderr)
         return 2
@@ -545,7 +597,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "experiments " + " ".join(sys.argv[1:] if argv is None else argv)
     t0 = time.perf_counter()
     if jobs:
-        run_jobs(jobs, out_csv, args.workers)
+        run_jobs(jobs, out_csv, args.workers, backend=args.backend, address=args.address)
     wall = time.perf_counter() - t0
     keys = {row_key(s, n, models.get(n, ""), s.seed + i) for s in settings for n in names for i in range(s.runs)}
     rows = [r for r in read_rows(out_csv) if r["key"] in keys]

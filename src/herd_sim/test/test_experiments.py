@@ -143,3 +143,14 @@ def test_a_bad_suite_file_names_its_problem(tmp_path):
     bad.write_text("bad:\n  experiments:\n    - {name: a, scenarios: [mars]}\n")
     with pytest.raises(ValueError, match="unknown scenario 'mars'"):
         ex.load_suite(f"{bad}:bad")
+
+
+def test_the_ray_backend_gives_exactly_the_rows_of_the_local_backend(toy_installed, suite, tmp_path):
+    pytest.importorskip("ray")
+    settings = ex.load_suite(f"{suite}:half")
+    jobs = ex.plan_jobs(settings, ["toy"], {}, {}, {}, set())
+    ex.run_jobs(jobs, tmp_path / "local.csv", workers=1, progress=False)
+    ex.run_jobs(jobs, tmp_path / "ray.csv", workers=2, progress=False, backend="ray")
+    local = sorted(ex.read_rows(tmp_path / "local.csv"), key=lambda r: r["key"])
+    ray_rows = sorted(ex.read_rows(tmp_path / "ray.csv"), key=lambda r: r["key"])
+    assert len(local) == sum(s.runs for s in settings) and ray_rows == local
