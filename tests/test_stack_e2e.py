@@ -42,10 +42,13 @@ def in_process(controller_factory, kind, seeds, max_steps):
 def test_each_rule_node_herds_an_open_episode_exactly_like_in_process(tmp_path, controller):
     from herd_sim.controllers import make_controller
 
+    # with the planner node (the default) for two, in-process planning (--no-planner) for one
+    planner = ["--no-planner"] if controller == "strombom" else []
     proc, summary, _ = bringup(tmp_path, "--controller", controller, "--scenario", "open", "--seed", "1",
-                               "--max-steps", "1500")
+                               "--max-steps", "1500", *planner)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (ep,) = summary["episodes"]
+    assert ep["planner_source"] == ("inprocess" if planner else "node")
     (ref,) = in_process(lambda: make_controller(controller), "open", [1], 1500)
     assert ep["status"] == ref.status
     assert ep["status"] in ("success", "timeout")
@@ -55,16 +58,45 @@ def test_each_rule_node_herds_an_open_episode_exactly_like_in_process(tmp_path, 
 
 
 def test_the_dqn_node_matches_the_in_process_dqn(tmp_path, tiny_model):
+    """Through the planner node (the default): the DQN node observes through the planner's field;
+    the run equals the in-process one and the bag holds the field, bit for bit the in-process
+    planner's (tests/test_stack_planner.py: the shipped model, a rule, the faults)."""
+    from herd_planner.field_io import field_from_published
+    from herd_planner.geodesic import Planner
+    from herd_planner.params import load_params
+    from herd_planner.roadmap import FreeSpace
     from herd_policy.controller import DQNController
+    from herd_sim.bag.reader import iter_messages
+    from herd_sim.messages import status_values
+    from herd_sim.planning import FieldAssembler
 
-    proc, summary, _ = bringup(tmp_path, "--controller", "dqn", "--model", str(tiny_model), "--scenario", "open",
-                               "--seed", "2", "--max-steps", "300")
+    bag = tmp_path / "run.mcap"
+    proc, summary, _ = bringup(tmp_path, "--controller", "dqn", "--model", str(tiny_model), "--scenario", "filter-1",
+                               "--seed", "0", "--max-steps", "250", "--record", str(bag))
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (ep,) = summary["episodes"]
-    (ref,) = in_process(lambda: DQNController(str(tiny_model)), "open", [2], 300)
+    (ref,) = in_process(lambda: DQNController(str(tiny_model)), "filter-1", [0], 250)
     assert ep["status"] == ref.status
     assert int(ep["steps"]) == ref.steps
     assert float(ep["shepherd_path_m"]) == pytest.approx(ref.shepherd_path_m, abs=1e-6)
+    assert summary["planner"] == "node"
+    assert (ep["planner_source"], ep["planner_fallbacks"], ep["planner_timeouts"]) == ("node", "0", "0")
+    assert " node " in proc.stdout  # the row says where the planning came from
+    clouds = {"/herd/planner/field": "lattice", "/herd/planner/field/chain": "chain",
+              "/herd/planner/field/explicit": "explicit"}
+    field_topics = [*clouds, "/herd/planner/field/info"]
+    assert set(field_topics) | {"/herd/subgoal", "/herd/controller/status"} <= {t for t, *_ in iter_messages(bag)}
+    asm, published = FieldAssembler(), None
+    for topic, msg, *_ in iter_messages(bag, field_topics):
+        got = asm.add_cloud(clouds[topic], msg) if topic in clouds else asm.add_info(status_values(msg))
+        published = got or published
+    assert published.key == ep["planner_field"]
+    world = make_episode("filter-1", 0).scene.world
+    blocked = world.occupancy(1.0) != 0
+    remote = field_from_published(published, FreeSpace.from_occupancy(blocked, 1.0))
+    own = Planner(FreeSpace.from_occupancy(blocked, 1.0), load_params()).field(world.goal)
+    pts = np.random.default_rng(0).uniform(0.0, 250.0, (3000, 2))
+    assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(own.query_batch(pts), remote.query_batch(pts)))
 
 
 def test_the_dqn_node_with_a_rule_fallback_matches_the_in_process_one(tmp_path, tiny_model):
@@ -188,7 +220,8 @@ def _episode_summaries(env, timeout):
 
 def test_killing_the_controller_ends_the_episode_as_a_controller_loss(tmp_path):
     env = dict(os.environ, ROS_DOMAIN_ID=str(next(_DOMAINS)))
-    ctl = _start([_exe("herd_baselines", "simple_rule")], env)
+    # No planner node here: the rule plans in-process (it would first wait for a planner's field).
+    ctl = _start([_exe("herd_baselines", "simple_rule"), "--ros-args", "-p", "planner:=inprocess"], env)
     # A scene the simple rule rarely finishes (fences-4-fixed: 0.06 in the paper), so the episode
     # is still running when the listener has seen 20 answers (an open-field episode can end in
     # ~2 s of lockstep, before the listener's first messages arrive).
@@ -289,7 +322,7 @@ def test_interrupting_the_bringup_leaves_no_process_behind(tmp_path):
     assert proc.returncode == 130, text
     assert "interrupted" in text
     pids = json.loads((out / "pids.json").read_text())
-    assert set(pids) == {"record", "controller", "simulator"}
+    assert set(pids) == {"record", "planner", "controller", "simulator"}
     alive = [name for name, pid in pids.items() if Path(f"/proc/{pid}").exists()
              and "zombie" not in Path(f"/proc/{pid}/status").read_text().lower()]
     assert alive == []

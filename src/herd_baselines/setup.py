@@ -33,6 +33,8 @@ setup(
             "simple = herd_baselines.simple_rule:SimpleRule",
             "complex = herd_baselines.complex_rule:ComplexRule",
             "strombom = herd_baselines.strombom:Strombom",
+            # The complex rule with track(obs, target) -> force: the tracker of steering-point actions.
+            "complex-steering = herd_baselines.steering_tracker:ComplexSteering",
         ],
     },
 )

@@ -10,6 +10,7 @@ CONSOLE_SCRIPTS = [
     "policy = herd_policy.policy_node:main",
     "diagnose = herd_policy.diagnose:main",
     "snapshots = herd_policy.snapshots:main",
+    "realizability = herd_policy.realizability:main",
 ]
 
 setup(
@@ -38,6 +39,9 @@ setup(
             # The rules restricted to the DQN's 8 noisy actions (the demonstrators of DQfD training).
             "snapped-simple = herd_policy.expert:snapped_simple",
             "snapped-complex = herd_policy.expert:snapped_complex",
+            # The complex rule's steering target snapped to 64 flock-relative points, tracked (issue 22).
+            "snapped-target-complex = herd_policy.expert:snapped_target_complex",
+            "snapped-target-complex-group = herd_policy.expert:snapped_target_complex_group",
         ],
         "herd.controller_nodes": [
             "dqn = herd_policy.policy_node:PolicyNode",

@@ -23,11 +23,14 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
-  <!-- optional: herd_sim experiments --backend ray (pip: ray) -->
+  <!-- optional: herd_sim experiments with backend ray (pip: ray) -->
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <!-- herd_sim viz: the Foxglove WebSocket server, pip only (pip: foxglove-sdk; no rosdep key) -->
 
   <test_depend>python3-pytest</test_depend>
+  <!-- the viz node's end-to-end test connects with it (pip: websockets) -->
+  <test_depend>python3-websockets</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

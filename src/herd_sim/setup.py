@@ -17,6 +17,8 @@ CONSOLE_SCRIPTS = [
     "controller = herd_sim.controller_node:main",
     "evaluate = herd_sim.evaluate:main",
     "experiments = herd_sim.experiments:main",
+    # The running stack live in Foxglove (Foxglove WebSocket protocol, foxglove-sdk).
+    "viz = herd_sim.viz_node:main",
 ]
 
 setup(
@@ -28,6 +30,7 @@ setup(
         ("share/" + PACKAGE, ["package.xml"]),
         ("share/" + PACKAGE + "/config", glob("config/*.yaml")),
         ("share/" + PACKAGE + "/launch", glob("launch/*.launch.py")),
+        ("share/" + PACKAGE + "/foxglove", glob("foxglove/*.json")),
     ],
     install_requires=["setuptools"],
     zip_safe=True,

@@ -12,7 +12,10 @@ class then
 4. converts the waypoint into a force (:class:`~herd_baselines.steering.Steering`).
 
 Implements the ``herd_sim.control.Controller`` protocol (``name``, ``reset``, ``act``,
-``subgoal``). Diagnostics: ``mode`` (what the last decision did) and ``mode_counts``.
+``subgoal``) and ``herd_sim.planning.PlannerFieldUser``: in the node stack the milestones M1/M2
+come from the planner node's field (when its parameters are herd_planner's planner.yaml ones, the
+rule's own), the shepherd's point-to-point routing from the local lattice. Diagnostics: ``mode``
+(what the last decision did) and ``mode_counts``.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import numpy as np
 
 from herd_sim.control import Observation
 from herd_sim.params import SimConfig
-from herd_baselines.navigation import RoadmapQuery, roadmap_for
+from herd_baselines.navigation import PlannerRoadmap, RoadmapQuery, roadmap_for
 from herd_baselines.params import NavigationParams
 from herd_baselines.steering import Steering, unit
 from herd_sim.worldmodel import free_space_of
@@ -127,6 +130,30 @@ class RuleController:
         self.mode_counts: Counter = Counter()
         self._subgoal: np.ndarray | None = None
         self.target: np.ndarray | None = None  # the last plan's target (steering point), px
+        self._field_roadmap: RoadmapQuery | None = None  # the next reset's, from the planner node's field
+
+    # -- herd_sim.planning.PlannerFieldUser ------------------------------------------------
+    uses_milestones = True
+    """Whether :meth:`plan` asks the roadmap for milestones (the field's only use here)."""
+
+    @property
+    def needs_planner_field(self) -> bool:
+        return self.params.roadmap == "planner" and bool(self.uses_milestones)
+
+    def use_planner_field(self, field, world) -> str:
+        """Take the milestones of the next episode (in ``world``) from the planner node's
+        ``field`` (None: from the in-process planner); '' when taken, else why not."""
+        self._field_roadmap = None
+        if field is None or not self.needs_planner_field:
+            return ""
+        base = roadmap_for(free_space_of(world), self.params)
+        if not isinstance(base, PlannerRoadmap):
+            return ""
+        try:
+            self._field_roadmap = base.with_field(field)
+        except ValueError as err:
+            return str(err)
+        return ""
 
     # -- Controller protocol ---------------------------------------------------------------
     def reset(self, world, cfg: SimConfig | None, seed: int, roadmap: RoadmapQuery | None = None) -> None:
@@ -139,6 +166,9 @@ class RuleController:
         self.cfg = cfg or SimConfig()
         self.steering = Steering(self.cfg)
         self.space = free_space_of(world)
+        given, self._field_roadmap = self._field_roadmap, None
+        if roadmap is None and given is not None and given.space is self.space:
+            roadmap = given
         self.roadmap = roadmap if roadmap is not None else roadmap_for(self.space, self.params)
         self.goal = np.asarray(world.goal, dtype=np.float64).copy()
         self.goal_radius = float(world.goal_radius)

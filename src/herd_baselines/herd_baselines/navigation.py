@@ -20,6 +20,11 @@ once to four); ``path`` runs Dijkstra from the target's nodes (rows cached per n
 :class:`PlannerRoadmap` (the default, parameter ``roadmap: planner``) takes the milestones from
 ``herd_planner``'s OMPL PRM and geodesic field instead, built from the same raster, and keeps
 the lattice for point-to-point paths. ``roadmap_for`` builds and caches either.
+
+In the node stack the milestones' field is the planner node's (``PlannerRoadmap.with_field``:
+the flock's route to the goal, M1/M2, comes from the planner in the graph), while the lattice
+routing stays local: it is the shepherd's own navigation (going round the flock, collecting a
+straggler towards a moving group centre), point to point, which no per-goal field answers.
 """
 
 from __future__ import annotations
@@ -273,23 +278,60 @@ class PlannerRoadmap:
     routing, collecting towards a moving group centre) come from a :class:`LatticeRoadmap`:
     herd_planner builds one geodesic field per goal, which suits the fixed goal only.
 
-    The planner is built from the same raster (``FreeSpace.blocked``) in-process and in the node.
+    The planner is built from the same raster (``FreeSpace.blocked``) in-process and in the node
+    (on first use, with ``herd_planner``'s planner.yaml parameters, ``planner_params``).
     A milestone query the planner refuses (a point inside an obstacle, no path at its clearance)
-    falls back to the lattice.
+    falls back to the lattice. :meth:`with_field` gives a copy that answers the milestones of one
+    goal from the planner node's field instead.
     """
 
     def __init__(self, space: FreeSpace, lattice: LatticeRoadmap):
         from herd_planner.errors import InvalidPointError, NoPathError
-        from herd_planner.geodesic import Planner
         from herd_planner.params import load_params
-        from herd_planner.roadmap import FreeSpace as PlannerSpace
 
         self.space = space
         self.lattice = lattice
-        self.planner = Planner(PlannerSpace.from_occupancy(space.blocked.astype(np.uint8), space.resolution,
-                                                          space.origin), load_params())
+        self.planner_params = load_params()
+        self._shared: dict = {"planner": None, "free": None}  # built on first use, shared with copies
         self._errors = (InvalidPointError, NoPathError)
         self._fields: dict[tuple, object] = {}  # goal -> GeodesicField (the planner keeps only a few)
+
+    @property
+    def planner_space(self):
+        """herd_planner's FreeSpace of the raster."""
+        if self._shared["free"] is None:
+            from herd_planner.roadmap import FreeSpace as PlannerSpace
+
+            self._shared["free"] = PlannerSpace.from_occupancy(self.space.blocked.astype(np.uint8),
+                                                               self.space.resolution, self.space.origin)
+        return self._shared["free"]
+
+    @property
+    def planner(self):
+        """The in-process herd_planner Planner of the raster (built on first use)."""
+        if self._shared["planner"] is None:
+            from herd_planner.geodesic import Planner
+
+            self._shared["planner"] = Planner(self.planner_space, self.planner_params)
+        return self._shared["planner"]
+
+    def with_field(self, published) -> "PlannerRoadmap":
+        """A copy whose milestones to ``published``'s goal come from that field (a
+        herd_sim.planning.PlannerField of this raster, the planner node's); ValueError naming both
+        parameter sets when its planner parameters differ from ``planner_params``, or when it
+        does not fit this raster."""
+        from herd_planner.field_io import field_from_published, params_differences, params_from_info
+
+        diff = params_differences(params_from_info(published.info), self.planner_params)
+        if diff:
+            raise ValueError("the planner node's field has other planner parameters than this rule's (herd_planner "
+                             "planner.yaml): " + ", ".join(f"{k} = {a!r} (planner node) vs {b!r} (planner.yaml)"
+                                                          for k, (a, b) in diff.items()))
+        field = field_from_published(published, self.planner_space)
+        copy = object.__new__(PlannerRoadmap)
+        copy.__dict__.update(self.__dict__)
+        copy._fields = {(float(field.goal[0]), float(field.goal[1])): field}
+        return copy
 
     def path(self, start, goal) -> np.ndarray | None:
         return self.lattice.path(start, goal)

@@ -46,6 +46,10 @@ class Strombom(RuleController):
     name = "strombom"
     Params = StrombomParams
 
+    @property
+    def uses_milestones(self) -> bool:
+        return bool(self.params.use_milestones)
+
     def plan(self, obs: Observation) -> Plan:
         p = self.params
         sheep = obs.sheep_pos

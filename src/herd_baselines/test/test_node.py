@@ -187,7 +187,9 @@ def test_node_rejects_bad_parameters_at_start_up():
         for name, value, key in (("velocity_source", "guess", "velocity_source"),
                                  ("controller", "nope", "controller"),
                                  ("params_file", "/nonexistent/file.yaml", "cannot read"),
-                                 ("modle", "typo.pt", r"unknown parameter\(s\) \['modle'\]")):
+                                 ("modle", "typo.pt", r"unknown parameter\(s\) \['modle'\]"),
+                                 ("planner", "remote", "planner = 'remote' is not allowed"),
+                                 ("planner_timeout_s", 61.0, "planner_timeout_s")):
             with pytest.raises(ValueError, match=key):
                 ControllerNode("simple", "simple_rule", namespace=f"herd_test_{os.getpid()}_bad", context=context,
                                parameter_overrides=[Parameter(name, value=value)])

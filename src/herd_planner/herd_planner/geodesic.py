@@ -36,6 +36,13 @@ Milestones (rule-based controllers, FACTS.md): walking the path's vertices after
 M1 = the first vertex farther than ``milestone_distance`` (25 px = 5 m) from q, the goal if none;
 M2 = the first vertex after M1 farther than ``milestone_distance`` from M1, the goal if none.
 Distances here are Euclidean (straight-line from q, resp. M1), which keeps M1 at least 5 m away.
+
+Serialisation: ``field.tables()`` gives everything the queries read as plain arrays
+(:class:`FieldTables`: the lattice tables and the roadmap chain), and
+``GeodesicField.from_tables(tables, free)`` rebuilds a read-only field from them that answers
+every query with the same code on the same float64 tables, hence bit for bit as the original.
+The planner node publishes these tables (``herd_planner.field_io``) so that controllers query
+locally what the node computed.
 """
 
 from __future__ import annotations
@@ -43,6 +50,7 @@ from __future__ import annotations
 import math
 import time
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -62,6 +70,32 @@ CERTIFIED = 3  #: the whole path keeps the clearance for every query point of th
 
 _FILL_SHIFT = 4  # cv2.fillPoly sub-pixel bits
 _RAY_MAX_ITER = 48  # visibility-polygon rays still undecided stop there (conservative)
+
+
+@dataclass(frozen=True, eq=False)
+class FieldTables:
+    """A geodesic field as plain arrays and numbers: what its queries read (``GeodesicField.tables``,
+    ``GeodesicField.from_tables``). Lattice tables are flat, row-major over ``shape`` (rows along
+    y), lattice point ``(i, j)`` at ``origin + (j, i) * resolution``; the chain tables are indexed
+    by roadmap node, the last entry being the goal."""
+
+    goal: np.ndarray  #: (2,) px
+    params: PlannerParams  #: of the field (lookahead, milestone_distance are read)
+    clearance: float  #: px (error messages, certified_clearance)
+    resolution: float  #: lattice spacing px
+    shape: tuple  #: (rows, cols) of the lattice
+    origin: np.ndarray  #: (2,) px, lattice point (0, 0) = the free space's origin
+    extent: np.ndarray  #: (2,) px, the free space's width and height
+    first: np.ndarray  #: (M, 2) first path point after the query point (anchor or via point); NaN if none
+    rest: np.ndarray  #: (M,) px path length from ``first`` to the goal; inf if none
+    sub: np.ndarray  #: (M, 2) sub-goal of the lattice point
+    status: np.ndarray  #: (M,) int8 BLOCKED, UNREACHABLE, RELAXED, CERTIFIED
+    node: np.ndarray  #: (M,) int64 anchor roadmap node (index N = the goal; -1 none)
+    via: np.ndarray  #: (M,) bool: ``first`` is a via lattice point
+    nodes: np.ndarray  #: (N + 1, 2) roadmap node coordinates, the goal last
+    node_distance: np.ndarray  #: (N + 1,) px geodesic distance of each node to the goal
+    pred: np.ndarray  #: (N + 1,) int64 next node towards the goal (negative: none)
+    build_time_s: float = 0.0
 
 
 class GeodesicField:
@@ -259,8 +293,18 @@ class GeodesicField:
             sub[x_ok] = np.where(ok[:, None], target, lat[y_ok])
         self.stats["subgoal_s"] = time.perf_counter() - t_sub
 
-        # Query tables: numpy for batches, memoryviews of the same buffers for single queries
-        # (list-speed scalar reads without a per-field copy as Python objects).
+        self._install(status, first, rest, sub, node, via)
+        del self._masks, self._win_origin, self._goal_mask, self._lattice, self._via_source
+        counts = np.bincount(status, minlength=4)
+        self.stats.update({"blocked": int(counts[BLOCKED]), "unreachable": int(counts[UNREACHABLE]),
+                           "relaxed": int(counts[RELAXED]), "certified": int(counts[CERTIFIED]),
+                           "via": int(via.sum())})
+        self.build_time_s = time.perf_counter() - t0
+
+    def _install(self, status, first, rest, sub, node, via) -> None:
+        """The query tables, all that the queries read besides the roadmap chain and the free
+        space: numpy for batches, memoryviews of the same buffers for single queries
+        (list-speed scalar reads without a per-field copy as Python objects)."""
         self.status = status
         self._first = first
         self._rest = rest
@@ -273,13 +317,75 @@ class GeodesicField:
         self._status_mv = memoryview(status)
         self._node_mv = memoryview(node)
         self._via_mv = memoryview(via.view(np.int8))
-        del self._masks, self._win_origin, self._goal_mask, self._lattice, self._via_source
         self._chains: dict[int, np.ndarray] = {}
-        counts = np.bincount(status, minlength=4)
+
+    # -- serialisation --------------------------------------------------------------------
+    def tables(self) -> "FieldTables":
+        """Everything the queries (``query_batch``, ``query``, ``distance``, ``path``,
+        ``milestones``, ...) read, as plain arrays and numbers (no copies: do not modify)."""
+        return FieldTables(
+            goal=self.goal, params=self.params, clearance=float(self.clearance), resolution=float(self.resolution),
+            shape=(int(self._rows), int(self._cols)), origin=np.array([self._ox, self._oy]),
+            extent=np.array([float(self.free.width), float(self.free.height)]),
+            first=self._first, rest=self._rest, sub=self._sub, status=self.status, node=self._node, via=self._via,
+            nodes=self._nodes, node_distance=self.node_distance, pred=np.asarray(self._pred_list, dtype=np.int64),
+            build_time_s=float(getattr(self, "build_time_s", 0.0)))
+
+    @classmethod
+    def from_tables(cls, tables: "FieldTables", free: FreeSpace) -> "GeodesicField":
+        """A read-only field answering from ``tables`` (another field's :meth:`tables`, e.g. as
+        published by the planner node): the same query code on the same float64 tables, so every
+        answer is bit-identical to the original's. ``free`` is the FreeSpace of the raster the
+        field was built on (the queries read only its extent and which of its cells are free);
+        ValueError when its extent differs from the field's or the tables are inconsistent.
+        ``roadmap`` is None and nothing can be rebuilt from it."""
+        t = tables
+        rows, cols = (int(v) for v in t.shape)
+        m, n1 = rows * cols, int(np.shape(t.nodes)[0])
+        extent = (float(free.origin[0]), float(free.origin[1]), float(free.width), float(free.height))
+        want = (float(t.origin[0]), float(t.origin[1]), float(t.extent[0]), float(t.extent[1]))
+        if extent != want:
+            raise ValueError(f"the free space spans (x, y, width, height) = {extent}, the field {want}")
+        for name, arr, shape in (("first", t.first, (m, 2)), ("rest", t.rest, (m,)), ("sub", t.sub, (m, 2)),
+                                 ("status", t.status, (m,)), ("node", t.node, (m,)), ("via", t.via, (m,)),
+                                 ("nodes", t.nodes, (n1, 2)), ("node_distance", t.node_distance, (n1,)),
+                                 ("pred", t.pred, (n1,))):
+            if np.shape(arr) != shape:
+                raise ValueError(f"field table {name} has shape {np.shape(arr)}, expected {shape}")
+        if n1 < 1:
+            raise ValueError("field tables have no roadmap chain (at least the goal)")
+        node = np.ascontiguousarray(t.node, dtype=np.int64)
+        pred = np.ascontiguousarray(t.pred, dtype=np.int64)
+        if np.any(node >= n1) or np.any(pred >= n1):
+            raise ValueError(f"field tables name roadmap nodes beyond the chain's {n1}")
+        self = cls.__new__(cls)
+        self.roadmap = None
+        self.params = t.params
+        self.free = free
+        self.goal = np.array(t.goal, dtype=np.float64).reshape(2)
+        self.clearance = float(t.clearance)
+        self.lookahead = self.params.lookahead
+        self.milestone_distance = self.params.milestone_distance
+        self.resolution = float(t.resolution)
+        self.margin = self.resolution * math.sqrt(0.5)
+        self.stats = {}
+        self._n = n1 - 1
+        self._nodes = np.ascontiguousarray(t.nodes, dtype=np.float64)
+        self.node_distance = np.ascontiguousarray(t.node_distance, dtype=np.float64)
+        self._pred = pred
+        self._pred_list = pred.tolist()
+        self.shape = (rows, cols)
+        self._rows, self._cols = rows, cols
+        self._ox, self._oy, self._inv = float(t.origin[0]), float(t.origin[1]), 1.0 / self.resolution
+        self._install(np.ascontiguousarray(t.status, dtype=np.int8), np.ascontiguousarray(t.first, dtype=np.float64),
+                      np.ascontiguousarray(t.rest, dtype=np.float64), np.ascontiguousarray(t.sub, dtype=np.float64),
+                      node, np.ascontiguousarray(t.via, dtype=bool))
+        counts = np.bincount(self.status, minlength=4)
         self.stats.update({"blocked": int(counts[BLOCKED]), "unreachable": int(counts[UNREACHABLE]),
                            "relaxed": int(counts[RELAXED]), "certified": int(counts[CERTIFIED]),
-                           "via": int(via.sum())})
-        self.build_time_s = time.perf_counter() - t0
+                           "via": int(self._via.sum())})
+        self.build_time_s = float(t.build_time_s)
+        return self
 
     # -- build helpers --------------------------------------------------------------------
     def _fallback_direct(self, todo, reach, lat, c_start, anchor, best) -> None:

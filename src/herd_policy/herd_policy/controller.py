@@ -4,6 +4,12 @@ Each decision it observes through :class:`herd_policy.observation.Observer`, the
 training environment uses: sub-goal and local view from the world's 1 px occupancy raster (a
 ``World`` in-process, the ``MapWorld`` of the ``map`` OccupancyGrid behind ROS: the same raster),
 so in-process, ROS and training observations are identical. The frame stack is its own.
+
+In the node stack (``planner:=node``) the node shell hands it the planner node's geodesic field
+of the episode (:class:`herd_sim.planning.PlannerFieldUser`): it takes the field when the field's
+planner parameters are those the model was trained with (``meta["planner"]``; ``field_cache``
+aside), and otherwise refuses it naming both (the shell logs it and counts a fallback) and plans
+in-process with the model's own.
 """
 
 from __future__ import annotations
@@ -41,6 +47,9 @@ class DQNController:
         self.meta = meta
         self.epsilon = float(epsilon)
         self.sheep_mode = meta["env"]["sheep_mode"]
+        # The scenes the model was trained on: the experiment suites run it only there.
+        train_env = (meta.get("train") or {}).get("env") or {}
+        self.trained_scenarios = tuple(meta["env"].get("scenarios") or train_env.get("scenarios") or ()) or None
         self.actions = meta["actions"]
         self.observer = Observer(meta["planner"], self.sheep_mode)
         self._subgoal = None
@@ -51,6 +60,28 @@ class DQNController:
     @property
     def subgoal(self):
         return self._subgoal
+
+    # -- herd_sim.planning.PlannerFieldUser -----------------------------------------------------
+    needs_planner_field = True
+
+    def use_planner_field(self, field, world) -> str:
+        """Observe ``world`` through the planner node's ``field`` (a herd_sim.planning.PlannerField),
+        or through its own planner (None); '' when taken, else why not."""
+        self.observer.supply(world, None)
+        if field is None:
+            return ""
+        from herd_planner.field_io import field_from_published, params_differences, params_from_info
+
+        try:
+            diff = params_differences(params_from_info(field.info), self.meta["planner"])
+            if diff:
+                return ("the planner node's field has other planner parameters than the model was trained with: "
+                        + ", ".join(f"{k} = {a!r} (planner node) vs {b!r} (model meta['planner'])"
+                                    for k, (a, b) in diff.items()))
+            self.observer.supply(world, field_from_published(field, self.observer.free_space(world)))
+        except ValueError as err:
+            return f"unusable planner field: {err}"
+        return ""
 
     def reset(self, world, cfg, seed: int) -> None:
         self.world = world

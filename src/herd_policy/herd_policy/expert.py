@@ -6,12 +6,17 @@ action exactly as the DQN would (fixed magnitude, clipped Gaussian angle noise).
 "stand still" action, so the snapped rule always pushes at full force: how well it still herds
 measures how much of the rule survives the paper's action space, and its decisions are the
 demonstrations that ``herd_policy.demos`` records for pre-training.
+
+:class:`SnappedTargetRule` (``snapped-target-complex``, ``snapped-target-complex-group``) is the
+teacher of the steering-point actions (``herd_policy.steering_actions``, issue 22): the rule's
+steering target snapped to the nearest action point, executed by the rule's own tracker.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from herd_policy import steering_actions
 from herd_policy.actions import DIRECTIONS, ActionParams, action_to_force
 from herd_sim.controllers import make_controller
 
@@ -34,6 +39,14 @@ class SnappedRule:
     @property
     def subgoal(self):
         return self.rule.subgoal
+
+    # herd_sim.planning.PlannerFieldUser, forwarded to the rule
+    @property
+    def needs_planner_field(self) -> bool:
+        return bool(getattr(self.rule, "needs_planner_field", False))
+
+    def use_planner_field(self, field, world) -> str:
+        return self.rule.use_planner_field(field, world) if hasattr(self.rule, "use_planner_field") else ""
 
     def reset(self, world, cfg, seed: int) -> None:
         self.rule.reset(world, cfg, seed)
@@ -59,3 +72,108 @@ def snapped_complex(**rule_params) -> SnappedRule:
     """Registry factory ``snapped-complex``: the complex rule in the DQN's action space (the
     demonstrator of the ``filter-dqfd`` regime)."""
     return SnappedRule("complex", **rule_params)
+
+
+class SnappedTargetRule:
+    """``herd_sim.control.Controller``: the teacher of steering-point actions (issue 22).
+
+    Each decision the rule (``complex-steering``, found by name: the complex rule with
+    ``steering_target`` and ``track``) plans its steering target; the target is snapped to the
+    nearest steering-point action (``herd_policy.steering_actions``, default 16 world angles x
+    rings at the flock radius + 2.5 / 6 / 12 / 20 px) and that action's point is executed by the
+    rule's own tracker: safe zone, pull-free, roadmap routing, arrive law, exactly as the rule
+    executes its own target. ``last_action`` is the label (None before the first decision or
+    after an unusable observation, which gets zero force); ``decisions`` and ``label_changes``
+    count this episode's labelled decisions and those whose label differs from the previous one.
+
+    ``anchor``: the sheep whose circle the rings are about: ``flock`` (all sheep: the circle the
+    default view draws) or ``group`` (the group the rule pushes this decision, its grouping being
+    a function of the observation: in collect mode a sub-group of a split flock).
+    """
+
+    ANCHORS = ("flock", "group")
+
+    def __init__(self, rule: str = "complex-steering", actions=None, anchor: str = "flock", **rule_params):
+        if anchor not in self.ANCHORS:
+            raise ValueError(f"anchor must be one of {self.ANCHORS}, got {anchor!r}")
+        self.anchor = anchor
+        self.rule = make_controller(rule, **rule_params)
+        if not (callable(getattr(self.rule, "steering_target", None)) and callable(getattr(self.rule, "track", None))):
+            raise ValueError(f"controller {rule!r} has no steering_target(obs) and track(obs, target)")
+        if isinstance(actions, dict):
+            actions = steering_actions.SteeringActionParams(**actions)
+        self.actions = actions or steering_actions.SteeringActionParams()
+        self.name = f"snapped-target-{rule.removesuffix('-steering')}" + ("-group" if anchor == "group" else "")
+        self.last_action: int | None = None
+        self.anchor_sheep: np.ndarray | None = None
+        self.decisions = 0
+        self.label_changes = 0
+
+    @property
+    def subgoal(self):
+        return self.rule.subgoal
+
+    @property
+    def mode_counts(self):
+        return self.rule.mode_counts
+
+    @property
+    def stop_turns(self) -> int:
+        return int(getattr(self.rule, "stop_turns", 0))
+
+    # herd_sim.planning.PlannerFieldUser, forwarded to the rule (as SnappedRule does)
+    @property
+    def needs_planner_field(self) -> bool:
+        return bool(getattr(self.rule, "needs_planner_field", False))
+
+    def use_planner_field(self, field, world) -> str:
+        return self.rule.use_planner_field(field, world) if hasattr(self.rule, "use_planner_field") else ""
+
+    def reset(self, world, cfg, seed: int) -> None:
+        self.rule.reset(world, cfg, seed)
+        self.last_action = None
+        self.anchor_sheep = None
+        self.decisions = 0
+        self.label_changes = 0
+
+    def rule_action(self, obs) -> int | None:
+        """The steering-point action nearest to the rule's target for ``obs`` (advances the rule's
+        memory); None for an unusable observation."""
+        target = self.rule.steering_target(obs)
+        if target is None:
+            self.last_action = None
+            return None
+        self.anchor_sheep = self.anchor_of(obs)
+        action = steering_actions.nearest_action(target, self.anchor_sheep, self.actions)
+        if self.last_action is not None and action != self.last_action:
+            self.label_changes += 1
+        self.decisions += 1
+        self.last_action = action
+        return action
+
+    def anchor_of(self, obs) -> np.ndarray:
+        """The anchor sheep ``(M, 2)`` for ``obs``: all of them, or the group of the rule's last
+        plan (``anchor: group``; plan first, e.g. by :meth:`rule_action`)."""
+        sheep = np.asarray(obs.sheep_pos, dtype=np.float64).reshape(-1, 2)
+        return sheep if self.anchor == "flock" else sheep[self.rule.group.members]
+
+    def track(self, obs, action: int) -> np.ndarray:
+        """The force of steering-point ``action`` for ``obs`` (the rule's tracker), the rings
+        about :meth:`anchor_of` ``obs``."""
+        return self.rule.track(obs, steering_actions.target_of(int(action), self.anchor_of(obs), self.actions))
+
+    def act(self, obs) -> np.ndarray:
+        action = self.rule_action(obs)
+        return np.zeros(2) if action is None else self.track(obs, action)
+
+
+def snapped_target_complex(**params) -> SnappedTargetRule:
+    """Registry factory ``snapped-target-complex``: the complex rule's steering target snapped to
+    the 64 steering-point actions, executed through its tracker (the teacher of issue 22)."""
+    return SnappedTargetRule("complex-steering", **params)
+
+
+def snapped_target_complex_group(**params) -> SnappedTargetRule:
+    """Registry factory ``snapped-target-complex-group``: as ``snapped-target-complex`` with the
+    rings about the group the rule pushes (a sub-group of a split flock when collecting)."""
+    return SnappedTargetRule("complex-steering", anchor="group", **params)

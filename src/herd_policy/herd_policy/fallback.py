@@ -77,6 +77,20 @@ class DQNWithFallback:
         """The DQN's latest input frame (it renders one at every decision, the rule's too)."""
         return self.dqn.last_frame
 
+    # herd_sim.planning.PlannerFieldUser: the planner node's field for both (each checks it)
+    @property
+    def needs_planner_field(self) -> bool:
+        return any(bool(getattr(c, "needs_planner_field", False)) for c in (self.dqn, self.rule))
+
+    def use_planner_field(self, field, world) -> str:
+        reasons = [f"{c.name}: {r}" for c in (self.dqn, self.rule) if hasattr(c, "use_planner_field")
+                   and (r := c.use_planner_field(field, world))]
+        if reasons:  # all or nothing: the episode plans in-process
+            for c in (self.dqn, self.rule):
+                if hasattr(c, "use_planner_field"):
+                    c.use_planner_field(None, world)
+        return "; ".join(reasons)
+
     def reset(self, world, cfg, seed: int) -> None:
         self.dqn.reset(world, cfg, seed)
         self.rule.reset(world, cfg, seed)

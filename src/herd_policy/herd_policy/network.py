@@ -8,12 +8,14 @@ The constructor arguments are recorded in :attr:`QNetwork.config` so a checkpoin
 the network without the trainer: ``QNetwork.from_config(ckpt["network"])``.
 
 :class:`QEnsemble` makes several such networks (snapshots of one run) act as one by averaging
-their Q-values.
+their Q-values; without autograd it runs the members as one batched network (the same
+Q-values, bit for bit, as the members one after another: see :meth:`QEnsemble.forward`).
 """
 
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 
@@ -83,6 +85,8 @@ class QEnsemble(nn.Module):
             if m.config != members[0].config:
                 raise ValueError(f"QEnsemble member {i} has network {m.config}, member 0 has {members[0].config}")
         self.members = nn.ModuleList(members)
+        self._layers = [layer for m in self.members for layer in m.modules() if isinstance(layer, (nn.Conv2d, nn.Linear))]
+        self._stacked: tuple | None = None  # (key of the members' weights, the batched weights)
 
     @property
     def config(self) -> dict:
@@ -90,5 +94,65 @@ class QEnsemble(nn.Module):
         return self.members[0].config
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """The mean of the members' Q-values.
+
+        With autograd off (``torch.inference_mode`` / ``no_grad``, as when acting) the members run
+        as one network: conv 1 as one convolution with every member's filters, conv 2 as one
+        grouped convolution (a group per member), conv 3 and the fully connected layers per member
+        on the same operands as :meth:`forward_members` (convs 3 in one grouped call and the
+        linear layers as one batched matmul would round differently). Its Q-values equal
+        :meth:`forward_members`' bit for bit (test_network.py checks it on the shipped model's
+        frames); at batch 1 it costs ~0.6x of the members one after another.
+        With autograd on it is :meth:`forward_members` (gradients reach the members).
+        """
+        x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
+        if torch.is_grad_enabled() and any(p.requires_grad for p in self.parameters()):
+            return self.forward_members(x)
+        return self._forward_batched(x)
+
+    def forward_members(self, obs: torch.Tensor) -> torch.Tensor:
+        """The reference: each member's Q-values on its own, then their mean."""
         x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
         return torch.stack([m(x) for m in self.members]).mean(dim=0)
+
+    def _weights_key(self) -> tuple:
+        # A weight changed in place (load_state_dict, an optimizer step) bumps its version; a
+        # move (``.to``) or a new Parameter changes its storage: either rebuilds the batched
+        # weights. (The layers themselves are the members' at construction.)
+        tensors = [t for layer in self._layers for t in (layer.weight, layer.bias)]
+        try:
+            return tuple((t.data_ptr(), t._version) for t in tensors)
+        except RuntimeError:  # inference tensors keep no version counter
+            return tuple(t.data_ptr() for t in tensors)
+
+    def _batched_weights(self) -> dict:
+        key = self._weights_key()
+        if self._stacked is None or self._stacked[0] != key:
+            convs = [[layer for layer in m.features if isinstance(layer, nn.Conv2d)] for m in self.members]
+            first, second = [c[0] for c in convs], [c[1] for c in convs]
+            linears = [[layer for layer in m.head if isinstance(layer, nn.Linear)] for m in self.members]
+            w = {
+                "conv1": (torch.cat([c.weight for c in first]).detach(), torch.cat([c.bias for c in first]).detach(),
+                          first[0].stride),
+                "conv2": (torch.cat([c.weight for c in second]).detach(), torch.cat([c.bias for c in second]).detach(),
+                          second[0].stride),
+                "conv3": [(c[2].weight.detach(), c[2].bias.detach(), c[2].stride) for c in convs],
+                "fc": [[(lin.weight.detach(), lin.bias.detach()) for lin in member] for member in linears],
+                "split": second[0].out_channels,
+            }
+            self._stacked = (key, w)
+        return self._stacked[1]
+
+    def _forward_batched(self, x: torch.Tensor) -> torch.Tensor:
+        w = self._batched_weights()
+        h = F.conv2d(x, w["conv1"][0], w["conv1"][1], stride=w["conv1"][2]).relu_()
+        h = F.conv2d(h, w["conv2"][0], w["conv2"][1], stride=w["conv2"][2], groups=len(self.members)).relu_()
+        out = []
+        for part, (cw, cb, stride), fc in zip(h.split(w["split"], dim=1), w["conv3"], w["fc"]):
+            z = F.conv2d(part, cw, cb, stride=stride).relu_().flatten(1)
+            for i, (lw, lb) in enumerate(fc):
+                z = F.linear(z, lw, lb)
+                if i + 1 < len(fc):
+                    z = z.relu_()
+            out.append(z)
+        return torch.stack(out).mean(dim=0)

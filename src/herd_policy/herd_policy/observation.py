@@ -26,6 +26,11 @@ process:
 
 The frame is :func:`herd_policy.render.render_batch` of the static layer, the shepherd, the flock,
 the sub-goal and the world's goal. The frame stack stays with its user (environment, controller).
+
+A world may instead be given its geodesic field from outside (:meth:`Observer.supply`: the
+planner node's, rebuilt by ``herd_planner.field_io``): the observer then queries that field for
+the world's goal and builds no planner for it. Built on the same raster with the same
+parameters, it answers bit for bit as the in-process one.
 """
 
 from __future__ import annotations
@@ -65,12 +70,20 @@ class MapRaster:
         self.blocked = blocked
         self.layer = StaticLayer.from_occupancy(blocked)
         self._planners: dict[PlannerParams, Planner] = {}
+        self._free: FreeSpace | None = None
+
+    @property
+    def free(self) -> FreeSpace:
+        """The planner's FreeSpace of this raster (1 px cells, origin (0, 0); built on first use)."""
+        if self._free is None:
+            self._free = FreeSpace.from_occupancy(self.blocked, 1.0)
+        return self._free
 
     def planner(self, params: PlannerParams) -> Planner:
         """The planner of this raster for ``params`` (built on first use)."""
         planner = self._planners.get(params)
         if planner is None:
-            planner = self._planners[params] = Planner(FreeSpace.from_occupancy(self.blocked, 1.0), params)
+            planner = self._planners[params] = Planner(self.free, params)
         return planner
 
 
@@ -119,12 +132,34 @@ class Observer:
             raise ValueError(f"sheep_mode must be one of {SHEEP_MODES}, got {sheep_mode!r}")
         self.params = planner
         self.sheep_mode = sheep_mode
+        self._given: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
     def layer(self, world) -> StaticLayer:
         return map_raster(world).layer
 
     def planner(self, world) -> Planner:
         return map_raster(world).planner(self.params)
+
+    def free_space(self, world) -> FreeSpace:
+        """The planner FreeSpace of ``world``'s raster (what a supplied field needs)."""
+        return map_raster(world).free
+
+    def supply(self, world, field) -> None:
+        """Answer ``world``'s geodesic queries from ``field`` (a GeodesicField to ``world.goal``,
+        e.g. the planner node's); None: back to this observer's own planner. Held as long as the
+        world object lives."""
+        if field is None:
+            self._given.pop(world, None)
+            return
+        if tuple(np.asarray(field.goal, dtype=np.float64)) != tuple(np.asarray(world.goal, dtype=np.float64)):
+            raise ValueError(f"the field leads to {np.asarray(field.goal).tolist()}, the world's goal is "
+                             f"{np.asarray(world.goal).tolist()}")
+        self._given[world] = field
+
+    def field(self, world):
+        """The geodesic field of ``world``'s goal: the supplied one, else this observer's planner's."""
+        given = self._given.get(world) if self._given else None
+        return given if given is not None else self.planner(world).field(world.goal)
 
     def geodesic(self, worlds: Sequence, centres: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance ``(B,)`` px (inf when unknown) and sub-goal ``(B, 2)`` (the goal when unknown)
@@ -139,7 +174,7 @@ class Observer:
             groups.setdefault(id(world), []).append(k)
         for rows in groups.values():
             world = worlds[rows[0]]
-            d, s, status = self.planner(world).field(world.goal).query_batch(centres[rows])
+            d, s, status = self.field(world).query_batch(centres[rows])
             unknown = status < RELAXED
             dist[rows] = np.where(unknown, np.inf, d)
             sub[rows] = np.where(unknown[:, None], np.asarray(world.goal, dtype=np.float64)[None], s)

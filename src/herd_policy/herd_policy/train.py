@@ -46,6 +46,7 @@ from herd_policy.replay import PrioritizedReplay
 from herd_policy.train_config import Recipe, TrainConfig, load_recipe, load_train_config
 from herd_sim.control import run_episodes
 from herd_sim.episode import make_episode
+from herd_sim.progress import progress as progress_bar
 
 CHECKPOINT_FORMAT = "herd-train-checkpoint-v1"
 SNAPSHOT_DIR = "snapshots"
@@ -294,7 +295,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
             save_model(run / "best_model.pt", learner.online, cfg.env, cfg.to_dict(), cfg.hash(), counters["decisions"])
             log(f"  best so far ({score:.3f}): {run / 'best_model.pt'}")
 
-    train_csv = None
+    train_csv = bar = None
     try:
         # -- demonstrations and pre-training (DQfD) ------------------------------------------
         if cfg.demos.enabled and demos is None:
@@ -336,6 +337,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         timing = {"env": 0.0, "learn": 0.0}
         recent: list[float] = []
         losses: list[tuple[float, float]] = []  # (total, supervised) of the updates since the last print
+        bar = progress_bar(cfg.total_decisions, unit="dec", initial=counters["decisions"], unit_scale=True)  # a terminal only
         while counters["decisions"] < cfg.total_decisions and not stop["flag"]:
             eps = cfg.epsilon(counters["decisions"])
             actions = learner.act(obs, eps, act_rng)
@@ -358,6 +360,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                        labels=labels)
             obs = next_obs
             counters["decisions"] += cfg.n_envs
+            bar.update(cfg.n_envs)
             if counters["decisions"] >= cfg.learning_starts:
                 tl = time.perf_counter()
                 due = (counters["decisions"] - cfg.learning_starts) // cfg.decisions_per_update + 1 - counters["updates"]
@@ -393,6 +396,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
                 last_ckpt = now
                 log(f"  checkpoint at {counters['decisions']:,} decisions")
     finally:
+        if bar is not None:
+            bar.close()
         if train_csv is not None:
             train_csv.close()
         checkpoint()

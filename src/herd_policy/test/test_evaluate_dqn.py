@@ -78,3 +78,9 @@ def test_without_a_model_the_dqn_is_the_shipped_default(capsys):
 def test_a_missing_model_is_refused_naming_the_file(tmp_path, capsys):
     assert main(["--controller", "dqn", "--model", str(tmp_path / "gone.pt"), "--episodes", "1"]) == 2
     assert "gone.pt" in capsys.readouterr().err
+
+
+def test_a_model_knows_the_scenes_it_was_trained_on(model):
+    """The experiment suites run a learned model only on its training scenes."""
+    assert DQNController(str(model)).trained_scenarios == tuple(EnvConfig().scenarios) == ("filter-0", "filter-1")
+    assert DQNController().trained_scenarios == ("filter-0", "filter-1")  # the shipped model (from its training config)

@@ -2,10 +2,13 @@
 
 With no ``ros2 launch`` here, this is the one command that starts the simulator, a controller
 (any installed name: ``herd_sim.controllers``, hosted by ``ros2 run herd_sim controller NAME``),
-optionally the planner and the MCAP
+the planner (default; the controller takes its geodesic field, ``planner:=node``; with
+``--no-planner`` there is no planner node and the controller plans in-process,
+``planner:=inprocess``) and optionally the MCAP
 recorder, each as its own process resolved through the ament index exactly like ``ros2 run``
 (``<prefix>/lib/<pkg>/<exe>``). It prints one row per finished episode (from the simulator's
-``episode`` topic), waits for the simulator to finish its episodes, then stops every process
+``episode`` topic, with the controller's ``controller/status``: where its planning came from),
+waits for the simulator to finish its episodes, then stops every process
 (SIGINT, then SIGKILL after a grace period; also on Ctrl-C or a timeout) so that none is left
 behind, and writes ``summary.json`` plus one trajectory PNG per episode into ``--out``.
 A stock Jazzy install can use ``launch/herd.launch.py`` instead (same processes).
@@ -112,13 +115,30 @@ class Stack:
 
 
 def _episode_rows(values_list: list[dict]) -> str:
-    head = f"{'episode':>7} {'seed':>6} {'status':>15} {'steps':>6} {'shepherd m':>10} {'flock m':>8} {'missed':>6} {'rejected':>8}"
+    head = (f"{'episode':>7} {'seed':>6} {'status':>15} {'steps':>6} {'shepherd m':>10} {'flock m':>8} {'missed':>6} "
+            f"{'rejected':>8} {'planner':>9} {'wait s':>6} {'fallbacks':>9}")
     lines = [head, "-" * len(head)]
     for v in values_list:
         lines.append(f"{int(v['episode']) + 1:>7} {v['seed']:>6} {v['status']:>15} {v['steps']:>6} "
                      f"{float(v['shepherd_path_m']):>10.1f} {float(v['flock_path_m']):>8.1f} "
-                     f"{v.get('missed_decisions', '0'):>6} {v.get('rejected_forces', '0'):>8}")
+                     f"{v.get('missed_decisions', '0'):>6} {v.get('rejected_forces', '0'):>8} "
+                     f"{v.get('planner_source', '-'):>9} {v.get('planner_wait_s', '-'):>6} "
+                     f"{v.get('planner_fallbacks', '-'):>9}")
     return "\n".join(lines)
+
+
+CONTROLLER_KEYS = ("planner", "planner_source", "planner_reason", "planner_wait_s", "planner_field",
+                   "planner_fallbacks", "planner_timeouts", "planner_waits")
+"""What an episode row takes from the controller's ``controller/status`` of that episode."""
+
+
+def merge_controller_status(episode: dict, statuses: dict) -> dict:
+    """The simulator's end-of-episode values plus the controller's planner values of that episode
+    (``statuses``: episode index string -> controller/status values)."""
+    got = statuses.get(str(episode.get("episode")))
+    if got:
+        episode.update({k: got[k] for k in CONTROLLER_KEYS if k in got})
+    return episode
 
 
 def _wait_until_recorded(node, stack: Stack, timeout_s: float) -> list[str]:
@@ -169,6 +189,7 @@ def run(args) -> int:
     finished: list[dict] = []
     traces: dict[int, dict] = {}
     current = {"episode": None}
+    statuses: dict[str, dict] = {}  # the controller's planner values per episode
 
     def on_episode(msg):
         v = m.status_values(msg)
@@ -177,8 +198,13 @@ def run(args) -> int:
             traces[current["episode"]] = {"shepherd": [], "centre": [], "sheep": None}
         elif v.get("status") not in (None, "finished") and "episode" in v:
             if all(int(f["episode"]) != int(v["episode"]) for f in finished):
-                finished.append(v)
+                finished.append(merge_controller_status(v, statuses))
                 print(_episode_rows([v]).splitlines()[-1], flush=True)
+
+    def on_controller_status(msg):
+        v = m.status_values(msg)
+        if "episode" in v:
+            statuses[str(v["episode"])] = v
 
     def on_state(msg):
         ep = current["episode"]
@@ -194,6 +220,7 @@ def run(args) -> int:
             traces[ep]["shepherd"].append([msg.pose.pose.position.x, msg.pose.pose.position.y])
 
     node.create_subscription(DiagnosticStatus, topics.EPISODE, on_episode, topics.events())
+    node.create_subscription(DiagnosticStatus, topics.CONTROLLER_STATUS, on_controller_status, topics.events())
     node.create_subscription(PointCloud2, topics.SHEEP_STATE, on_state, 100)
     node.create_subscription(Odometry, topics.SHEPHERD_ODOM, on_odom, 100)
     status = 0
@@ -210,11 +237,20 @@ def run(args) -> int:
             stack.start("record", [executable("herd_sim", "record"), "-o", str(args.record), "--overwrite"])
             time.sleep(0.5)
         if args.planner:
-            stack.start("planner", [executable("herd_planner", "planner")])
+            stack.start("planner", [executable("herd_planner", "planner")] + ros_args(planner_parameters(args)))
+        if args.viz is not None:  # the live Foxglove view: it only reads, the lockstep never waits for it
+            stack.start("viz", [executable("herd_sim", "viz")] + ros_args({"port": args.viz, "address": args.viz_address}))
         stack.start("controller", argv_ctl)
         print(f"herd bring-up: {args.controller} on {args.scenario}, {args.episodes} episode(s) from seed {args.seed}, "
-              f"{args.mode}, ROS_DOMAIN_ID {domain}" + (f", recording {args.record}" if args.record else ""), flush=True)
+              f"{args.mode}, ROS_DOMAIN_ID {domain}, planner {'node' if args.planner else 'in-process'}"
+              + (f", recording {args.record}" if args.record else ""), flush=True)
         print(_episode_rows([]), flush=True)
+        if args.planner:
+            # The planner takes the simulator's first map like the controller does: it is up first.
+            if not _wait_for_publisher(node, stack, topics.PLANNER_FIELD_INFO, min(args.timeout, 30.0)) \
+                    and not stack.failed():
+                print("warning: starting although the planner has not come up (its field may be late)",
+                      file=sys.stderr, flush=True)
         if args.record:
             # The simulator starts once the recorder holds sheep/state; the controller's own
             # topics (policy/mode, local_view, subgoal) the recorder finds by polling the graph,
@@ -243,6 +279,11 @@ def run(args) -> int:
         end = time.monotonic() + 2.0
         while time.monotonic() < end and len(finished) < args.episodes:
             rclpy.spin_once(node, timeout_sec=0.05)
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end and any(str(v["episode"]) not in statuses for v in finished):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        for v in finished:
+            merge_controller_status(v, statuses)
         if status == 0 and sim.returncode not in (0, None):
             print(f"simulator exited with {sim.returncode} (log {out / 'simulator.log'})", file=sys.stderr)
             status = 4
@@ -255,6 +296,7 @@ def run(args) -> int:
     ok = sum(v["status"] == "success" for v in finished)
     print(f"{len(finished)} episode(s), {ok} success(es); wall {time.monotonic() - t0:.1f} s; logs in {out}")
     summary = {"controller": args.controller, "scenario": args.scenario, "seed": args.seed, "mode": args.mode,
+               "planner": "node" if args.planner else "inprocess",
                "episodes": finished, "bag": str(args.record) if args.record else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     if args.png:
@@ -282,7 +324,7 @@ def _pictures(args, finished, traces, out: Path) -> None:
 def controller_parameters(args) -> dict:
     """The controller node's ROS parameters from the command line: ``--model``, ``--fallback``
     and every ``--param NAME:=VALUE`` (a node refuses a parameter it does not declare)."""
-    params: dict = {"use_sim_time": False}
+    params: dict = {"use_sim_time": False, "planner": "node" if getattr(args, "planner", False) else "inprocess"}
     if args.model:
         params["model"] = str(Path(args.model).resolve())
     if args.fallback:
@@ -293,6 +335,28 @@ def controller_parameters(args) -> dict:
             raise BringupError(f"--param takes NAME:=VALUE, got {item!r}")
         params[name] = value
     return params
+
+
+def planner_parameters(args) -> dict:
+    """The planner node's ROS parameters: every ``--planner-param NAME:=VALUE``."""
+    params: dict = {}
+    for item in getattr(args, "planner_param", []):
+        name, sep, value = item.partition(":=")
+        if not sep or not name:
+            raise BringupError(f"--planner-param takes NAME:=VALUE, got {item!r}")
+        params[name] = value
+    return params
+
+
+def _wait_for_publisher(node, stack: Stack, topic: str, timeout_s: float) -> bool:
+    import rclpy
+
+    end = time.monotonic() + timeout_s
+    while node.count_publishers(topic) == 0:
+        if time.monotonic() > end or stack.failed():
+            return False
+        rclpy.spin_once(node, timeout_sec=0.05)
+    return True
 
 
 def main(argv=None) -> int:
@@ -318,7 +382,14 @@ def main(argv=None) -> int:
     ap.add_argument("--fear", type=float, default=None, help="fear coefficient, fixed (default: the sim config's)")
     ap.add_argument("--sim-config", default=None, help="herd_sim YAML of the simulator (default: its defaults)")
     ap.add_argument("--record", default=None, help="record every herd topic to this .mcap file")
-    ap.add_argument("--planner", action="store_true", help="also start the planner node (GetPlan service)")
+    ap.add_argument("--planner", action=argparse.BooleanOptionalAction, default=True,
+                    help="start the planner node; the controller takes its geodesic field (planner:=node). "
+                         "--no-planner: no planner node, the controller plans in-process (planner:=inprocess)")
+    ap.add_argument("--planner-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a parameter of the planner node (repeatable), e.g. n_nodes:=400")
+    ap.add_argument("--viz", type=int, nargs="?", const=8765, default=None, metavar="PORT",
+                    help="also serve the herd topics live to Foxglove on ws://ADDRESS:PORT (default port 8765)")
+    ap.add_argument("--viz-address", default="127.0.0.1", help="with --viz: the address to listen on")
     ap.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID for the stack (default: inherited)")
     ap.add_argument("--out", default="out/bringup", help="directory for logs, summary.json and pictures")
     ap.add_argument("--png", action="store_true", help="write one trajectory picture per episode")

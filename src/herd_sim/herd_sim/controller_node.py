@@ -17,17 +17,33 @@ x, y, vx, vy) and ``shepherd/odom`` (nav_msgs/Odometry); with ``velocity_source:
 ``sheep`` (geometry_msgs/PoseArray) and ``shepherd`` (geometry_msgs/PoseStamped), velocities by
 finite differences over the stamps (see controller_shell).
 Publishes: ``shepherd/force`` (geometry_msgs/WrenchStamped, force.x/y, header.stamp = the stamp
-of the state answered) and ``subgoal`` (geometry_msgs/PointStamped, same stamp).
+of the state answered) and ``subgoal`` (geometry_msgs/PointStamped, same stamp), and per episode
+``controller/status`` (diagnostic_msgs/DiagnosticStatus, transient-local depth 100: scenario,
+seed, episode, ``planner`` (mode), ``planner_source`` (node | inprocess | fallback),
+``planner_reason``, ``planner_wait_s``, ``planner_field`` (the key used), and the run's
+``planner_fallbacks``, ``planner_timeouts``, ``planner_waits``), at the episode's first decision.
+
+Planner (``planner:=node``, default): the node also subscribes the planner node's field
+(``planner/field``, ``planner/field/chain``, ``planner/field/explicit``, ``planner/field/info``,
+latched; herd_sim.planning) and, at each episode start, hands the controller the field of the
+episode's map and goal, waiting
+for it at most ``planner_timeout_s`` (the state stays unanswered meanwhile), else the controller
+plans in-process for that episode (one warning, counted). ``planner:=inprocess``: no planner
+topics, the controller plans from its own roadmap as in training and evaluation. Keep
+``planner_timeout_s`` plus the in-process planning time (~0.5 s) below the simulator's
+``decision_timeout_s`` (2 s), or a fallback episode's first decision counts as missed.
 
 Parameters (all read-only, checked at start-up; a bad value stops the node with an error):
 ``controller`` (registered name), ``params_file`` (controller YAML; empty = the providing
 package's config/<controller>.yaml), ``sim_config`` (herd_sim YAML; empty = defaults), ``seed``
-(used when the episode names none), ``velocity_source`` (state | estimate). A parameter given on
+(used when the episode names none), ``velocity_source`` (state | estimate), ``planner`` (node |
+inprocess), ``planner_timeout_s`` (default 1.5 s). A parameter given on
 the command line that the node does not declare is refused too (a typo never goes unnoticed).
 """
 
 from __future__ import annotations
 
+import logging
 import sys
 
 import numpy as np
@@ -43,10 +59,27 @@ from sensor_msgs.msg import PointCloud2
 
 from herd_sim import messages as m
 from herd_sim import topics
+from herd_sim import planning
 from herd_sim.controller_shell import VELOCITY_SOURCES, ControllerShell, Decision
 from herd_sim.controllers import available, default_params_file, make_controller, node_class
 from herd_sim.params import load_config
 from herd_sim.worldmodel import FreeSpace
+
+
+class _RosLog(logging.Handler):
+    """The shell's Python logging (its waits and fallbacks) into the node's ROS logger."""
+
+    def __init__(self, logger):
+        super().__init__(logging.INFO)
+        self.ros = logger
+
+    def emit(self, record):
+        text = record.getMessage()
+        # one call site per severity: rclpy refuses a severity change at the same call site
+        if record.levelno >= logging.WARNING:
+            self.ros.warning(text)
+        else:
+            self.ros.info(text)
 
 
 def poses_to_array(msg: PoseArray) -> np.ndarray:
@@ -72,18 +105,45 @@ class ControllerNode(Node):
             integer_range=[IntegerRange(from_value=0, to_value=2**31 - 1, step=1)]))
         self.declare_parameter("velocity_source", "state", ParameterDescriptor(
             description="state: sheep/state + shepherd/odom (exact); estimate: sheep + shepherd, finite differences", **ro))
+        self.declare_parameter("planner", "node", ParameterDescriptor(
+            description="node: the planner node's geodesic field (waited for per episode); inprocess: own roadmap", **ro))
+        self.declare_parameter("planner_timeout_s", 1.5, ParameterDescriptor(
+            description="planner:=node: wait this long (s, 0..60) at an episode start for the field, then plan "
+                        "in-process", dynamic_typing=True, **ro))
         name = self.get_parameter("controller").value
         params_file = self.get_parameter("params_file").value
         sim_config = self.get_parameter("sim_config").value
         source = self.get_parameter("velocity_source").value
+        planner = self.get_parameter("planner").value
         if name not in available():
             raise ValueError(f"controller = {name!r} is not registered; choose one of {', '.join(available())}")
         if source not in VELOCITY_SOURCES:
             raise ValueError(f"velocity_source = {source!r} is not allowed: choose one of {', '.join(VELOCITY_SOURCES)}")
+        if planner not in planning.PLANNER_MODES:
+            raise ValueError(f"planner = {planner!r} is not allowed: choose one of {', '.join(planning.PLANNER_MODES)}")
+        timeout = self.get_parameter("planner_timeout_s").value
+        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not 0.0 <= timeout <= 60.0:
+            raise ValueError(f"planner_timeout_s must be a number of seconds in [0, 60], got {timeout!r}")
         ctrl, described = self.build_controller(name, params_file)
-        self.shell = ControllerShell(ctrl, load_config(sim_config or None), self.get_parameter("seed").value, source)
+        self.shell = ControllerShell(ctrl, load_config(sim_config or None), self.get_parameter("seed").value, source,
+                                     planner=planner, planner_timeout_s=float(timeout))
 
         self._refuse_undeclared()
+        self._log_handler = _RosLog(self.get_logger())  # the shell's waits and fallbacks in the node's log
+        shell_log = logging.getLogger("herd_sim.controller_shell")
+        shell_log.addHandler(self._log_handler)
+        if shell_log.level == logging.NOTSET or shell_log.level > logging.INFO:
+            shell_log.setLevel(logging.INFO)
+        self.pub_status = self.create_publisher(DiagnosticStatus, topics.CONTROLLER_STATUS, topics.events())
+        self._status_sent = None
+        if planner == "node":
+            self._fields = planning.FieldAssembler()
+            for part, topic in zip(planning.FIELD_CLOUDS, (topics.PLANNER_FIELD, topics.PLANNER_FIELD_CHAIN,
+                                                           topics.PLANNER_FIELD_EXPLICIT)):
+                self.create_subscription(PointCloud2, topic, lambda msg, part=part: self._on_field_part(
+                    lambda mm: self._fields.add_cloud(part, mm), msg), topics.latched())
+            self.create_subscription(DiagnosticStatus, topics.PLANNER_FIELD_INFO, self._on_field_info, topics.latched())
+            self.create_timer(0.02, self._poll)
         self.pub_force = self.create_publisher(WrenchStamped, topics.FORCE, topics.stream())
         self.pub_subgoal = self.create_publisher(PointStamped, topics.SUBGOAL, topics.stream())
         self.create_subscription(OccupancyGrid, topics.MAP, self._on_map, topics.latched())
@@ -95,7 +155,13 @@ class ControllerNode(Node):
         else:
             self.create_subscription(PoseArray, topics.SHEEP, self._on_sheep, topics.stream())
             self.create_subscription(PoseStamped, topics.SHEPHERD, self._on_shepherd, topics.stream())
-        self.get_logger().info(f"controller {name} ({described}), velocities from {source}")
+        self.get_logger().info(f"controller {name} ({described}), velocities from {source}, planner {planner}"
+                               + (f" (timeout {self.shell.planner_timeout_s} s)" if planner == "node" else ""))
+
+    def destroy_node(self):
+        if hasattr(self, "_log_handler"):
+            logging.getLogger("herd_sim.controller_shell").removeHandler(self._log_handler)
+        return super().destroy_node()
 
     def _refuse_undeclared(self) -> None:
         """ValueError for a ``-p name:=value`` the node never declared (a typo, or a parameter
@@ -129,6 +195,24 @@ class ControllerNode(Node):
     def _on_episode(self, msg: DiagnosticStatus) -> None:
         self.shell.set_episode(m.status_values(msg))
 
+    def _on_field_part(self, add, msg) -> None:
+        try:
+            field = add(msg)
+        except ValueError as err:
+            self.get_logger().error(f"ignoring a planner field message: {err}")
+            return
+        if field is not None:
+            self.get_logger().info(f"planner field {field.key[:12]} received"
+                                   + (f" (error: {field.error})" if field.error else ""))
+            self._answer(self.shell.set_field(field))
+
+    def _on_field_info(self, msg: DiagnosticStatus) -> None:
+        self._on_field_part(lambda mm: self._fields.add_info(m.status_values(mm)), msg)
+
+    def _poll(self) -> None:
+        if self.shell.waiting:
+            self._answer(self.shell.poll())
+
     def _on_sheep_state(self, msg: PointCloud2) -> None:
         try:
             pos, vel = m.sheep_from_cloud(msg)
@@ -151,6 +235,10 @@ class ControllerNode(Node):
     def _answer(self, decision: Decision | None) -> None:
         if decision is None:
             return
+        status = self.shell.episode_status
+        if status is not None and status is not self._status_sent:
+            self._status_sent = status
+            self.pub_status.publish(planning.controller_status(status))
         ns = decision.stamp_ns
         stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
         self.pub_force.publish(m.force_message(decision.force, stamp))

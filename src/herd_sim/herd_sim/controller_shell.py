@@ -14,18 +14,37 @@ and estimates velocities by finite differences of consecutive states over their 
 for the first state of an episode, or when the sheep count changes or the stamps do not
 increase); these are the mean velocities over the last decision (0.25 s), so the stop-turn sees
 the flock's heading about half a decision late.
+
+Planner (``planner="node"``, the node's default; :mod:`herd_sim.planning`): the planner node's
+geodesic fields come in through :meth:`ControllerShell.set_field` (the last few are kept, each
+for its raster and goal). When an episode starts (the first state after a new map, goal or
+episode) and the controller is a :class:`~herd_sim.planning.PlannerFieldUser` that needs a
+field, the shell hands it the field matching the episode's raster and goal before ``reset``; if
+there is none yet it holds the state unanswered and waits, at most ``planner_timeout_s`` from
+that state's arrival (:meth:`ControllerShell.poll` checks the time; a matching field arriving
+answers at once). After the timeout the episode is planned in-process: one warning, counted.
+A field arriving later is kept for later episodes but never handed to a running one. A
+controller that refuses the field (``use_planner_field`` returns a reason, e.g. other planner
+parameters) plans in-process too, counted as a fallback. ``episode_status`` holds the episode's
+planner values (source node | inprocess | fallback, reason, wait, the run's counts).
 """
 
 from __future__ import annotations
 
 import logging
+import time
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
 
 from herd_sim.control import Observation
 from herd_sim.params import SimConfig
+from herd_sim.planning import PLANNER_MODES, PlannerField, PlannerFieldUser, goal_key, raster_key
 from herd_sim.worldmodel import FreeSpace, MapWorld
+
+FIELD_CACHE = 4
+"""Planner fields the shell keeps (each for its raster and goal)."""
 
 log = logging.getLogger(__name__)
 VELOCITY_SOURCES = ("state", "estimate")
@@ -70,10 +89,26 @@ class ControllerShell:
     for ``reset`` unless the episode names its own seed.
     """
 
-    def __init__(self, controller, cfg: SimConfig | None = None, seed: int = 0, velocity_source: str = "state"):
+    def __init__(self, controller, cfg: SimConfig | None = None, seed: int = 0, velocity_source: str = "state",
+                 planner: str = "inprocess", planner_timeout_s: float = 1.5, clock=time.monotonic):
         if velocity_source not in VELOCITY_SOURCES:
             raise ValueError(f"velocity_source = {velocity_source!r} is not allowed: choose one of {', '.join(VELOCITY_SOURCES)}")
+        if planner not in PLANNER_MODES:
+            raise ValueError(f"planner = {planner!r} is not allowed: choose one of {', '.join(PLANNER_MODES)}")
+        if not (planner_timeout_s >= 0 and np.isfinite(planner_timeout_s)):
+            raise ValueError(f"planner_timeout_s must be a finite number of seconds >= 0, got {planner_timeout_s}")
         self.controller = controller
+        self.planner = planner
+        self.planner_timeout_s = float(planner_timeout_s)
+        self._clock = clock
+        self._fields: OrderedDict[tuple, PlannerField] = OrderedDict()
+        self._raster: str | None = None  # raster_key of the current map
+        self._parked: int | None = None  # stamp of the state held while waiting for a field
+        self._wait: tuple | None = None  # (field key wanted, time the wait began)
+        self.planner_counts = {"node": 0, "inprocess": 0, "fallback": 0}  # episodes by planner source
+        self.planner_timeouts = 0  # episodes whose field did not come within planner_timeout_s
+        self.planner_waits = 0  # episodes that waited for their field
+        self.episode_status: dict | None = None  # the planner values of the running episode
         self.cfg = cfg or SimConfig()
         self.seed = int(seed)
         self.velocity_source = velocity_source
@@ -95,7 +130,33 @@ class ControllerShell:
     # -- inputs ----------------------------------------------------------------------------
     def set_map(self, space: FreeSpace) -> None:
         self.space = space
+        self._raster = raster_key(space.blocked, space.resolution, space.origin)
         self._needs_reset = True
+
+    def set_field(self, field: PlannerField) -> Decision | None:
+        """A field the planner node published; answers a state held for it (else None)."""
+        self._fields[(field.raster, goal_key(field.goal))] = field
+        self._fields.move_to_end((field.raster, goal_key(field.goal)))
+        while len(self._fields) > FIELD_CACHE:
+            self._fields.popitem(last=False)
+        return self.poll()
+
+    def poll(self) -> Decision | None:
+        """Answer the state held for a field once it is in or the wait has timed out (the node
+        calls this from a timer); None otherwise."""
+        if self._parked is None:
+            return None
+        return self._try(self._parked)
+
+    @property
+    def waiting(self) -> bool:
+        """A state is held unanswered until the planner's field arrives or the timeout."""
+        return self._parked is not None
+
+    def _wants_field(self) -> bool:
+        ctrl = self.controller
+        return (self.planner == "node" and isinstance(ctrl, PlannerFieldUser)
+                and bool(getattr(ctrl, "needs_planner_field", True)))
 
     def set_goal(self, goal) -> None:
         g = np.asarray(goal, dtype=np.float64).reshape(2)
@@ -144,14 +205,64 @@ class ControllerShell:
             self._warned.add(key)
             log.warning(text)
 
-    def _reset(self) -> None:
-        space = self.space
-        if space is None:
+    def _begin(self, stamp: int) -> bool:
+        """Episode start: hand the controller its planner field (or None), then ``reset``. False
+        while the shell waits for the field (the state ``stamp`` is held)."""
+        if self.space is None:
             self._warn_once("map", "no map received yet: assuming a world without obstacles")
             size = self.cfg.world.size
-            space = FreeSpace(np.zeros((int(np.ceil(size)), int(np.ceil(size))), dtype=bool), 1.0, np.zeros(2))
-            self.space = space
-        world = MapWorld(space, self.goal, self.goal_radius)
+            self.space = FreeSpace(np.zeros((int(np.ceil(size)), int(np.ceil(size))), dtype=bool), 1.0, np.zeros(2))
+            self._raster = raster_key(self.space.blocked, self.space.resolution, self.space.origin)
+        world = MapWorld(self.space, self.goal, self.goal_radius)
+        values = {"planner": self.planner, "planner_source": "inprocess", "planner_reason": "",
+                  "planner_wait_s": "0.000", "planner_field": ""}
+        if self._wants_field():
+            want = (self._raster, goal_key(self.goal))
+            field = self._fields.get(want)
+            now = self._clock()
+            if self._wait is None or self._wait[0] != want:
+                self._wait = (want, now)
+            waited = now - self._wait[1]
+            if field is None and waited < self.planner_timeout_s:
+                if self._parked is None:
+                    log.info("waiting up to %.1f s for the planner's field of this map and goal", self.planner_timeout_s)
+                self._parked = stamp
+                return False
+            self._parked = None
+            self._wait = None
+            values["planner_wait_s"] = f"{waited:.3f}"
+            if waited > 0:
+                self.planner_waits += 1
+            if field is None:
+                reason = f"no planner field for this map and goal within planner_timeout_s = {self.planner_timeout_s} s"
+                self.planner_timeouts += 1
+            elif field.error:
+                reason = f"the planner has no field for this map and goal: {field.error}"
+            else:
+                reason = self.controller.use_planner_field(field, world)
+            if reason:
+                self.controller.use_planner_field(None, world)
+                text = f"planning in-process for this episode (fallback {self.planner_counts['fallback'] + 1} of the run): {reason}"
+                if field is not None and not field.error and reason in self._warned:
+                    log.info(text)  # the same refusal again: said once as a warning
+                else:
+                    self._warned.add(reason)
+                    log.warning(text)
+                values.update(planner_source="fallback", planner_reason=reason)
+            else:
+                values.update(planner_source="node", planner_field=field.key)
+        elif isinstance(self.controller, PlannerFieldUser):
+            self.controller.use_planner_field(None, world)
+        self.planner_counts[values["planner_source"]] += 1
+        values.update(planner_fallbacks=self.planner_counts["fallback"], planner_timeouts=self.planner_timeouts,
+                      planner_waits=self.planner_waits)
+        self._reset(world)
+        ep = self.episode_key or (None, None, None)
+        self.episode_status = {"scenario": ep[0] or "", "seed": ep[1] if ep[1] is not None else "",
+                               "episode": ep[2] if ep[2] is not None else "", **values}
+        return True
+
+    def _reset(self, world: MapWorld) -> None:
         seed = self.episode_seed if self.episode_seed is not None else self.seed
         self.controller.reset(world, self.cfg, seed)
         self._sheep_vel.clear()
@@ -167,7 +278,12 @@ class ControllerShell:
             self._warn_once("no-goal", "state received before any goal: not answering yet")
             return None
         if self._needs_reset:
-            self._reset()
+            if self._parked is not None and stamp < self._parked:
+                return None  # held for a field: a newer state is held already
+            if not self._begin(stamp):
+                return None
+        elif self._parked is not None:
+            self._parked = None
         sheep_pos, sheep_vel = self._sheep.pop(stamp)
         dog_pos, dog_vel = self._shepherd.pop(stamp)
         for old in [s for s in self._sheep if s < stamp]:

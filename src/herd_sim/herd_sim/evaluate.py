@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from herd_sim.progress import progress
+
 PAPER_SUCCESS = {  # FACTS.md, "Results to beat", fear 15
     ("filter-0", "simple"): 0.13, ("filter-0", "complex"): 0.35,
     ("filter-1", "simple"): 0.36, ("filter-1", "complex"): 0.60,
@@ -236,11 +238,11 @@ def _sigterm_as_exit():
 def evaluate(controllers: list[str], scenarios: list[str], episodes: int, seed: int, max_steps: int | None,
              fear: float | None, workers: int, n_sheep: int | None = None, sim_config: str | None = None,
              params: dict[str, dict] | None = None, options: dict | None = None,
-             sheep: dict | None = None) -> list[dict]:
+             sheep: dict | None = None, progress_bar: bool | None = None) -> list[dict]:
     """Run the evaluation; returns the per-episode rows (ordered by scenario, controller, seed).
 
     ``options``: scenario options (``gaps``, ``density``, ...); ``sheep``: fixed behaviour
-    coefficients (:func:`build_config`)."""
+    coefficients (:func:`build_config`); ``progress_bar``: None = on a terminal only."""
     from herd_sim.controllers import _RUNTIME
 
     params = params or {}
@@ -250,13 +252,20 @@ def evaluate(controllers: list[str], scenarios: list[str], episodes: int, seed: 
     jobs = [dict(scenario=sc, options=options or {}, seeds=seeds[w::workers], controllers=controllers, sim=sim,
                  params=params, registered=dict(_RUNTIME))
             for sc in scenarios for w in range(workers)]
-    if workers == 1:
-        parts = [run_chunk(j) for j in jobs]
-    else:
-        os.environ.setdefault("OMP_NUM_THREADS", "1")
-        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-        with mp.get_context("spawn").Pool(workers) as pool, _sigterm_as_exit():
-            parts = pool.map(run_chunk, jobs, chunksize=1)
+    # Episodes (every controller's) over finished jobs, with rate and ETA; silent off a terminal.
+    parts = []
+    with progress(len(seeds) * len(controllers) * len(scenarios), progress_bar) as bar:
+        if workers == 1:
+            for j in jobs:
+                parts.append(run_chunk(j))
+                bar.update(len(parts[-1]))
+        else:
+            os.environ.setdefault("OMP_NUM_THREADS", "1")
+            os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+            with mp.get_context("spawn").Pool(workers) as pool, _sigterm_as_exit():
+                for part in pool.imap_unordered(run_chunk, jobs, chunksize=1):
+                    parts.append(part)
+                    bar.update(len(part))
     rows = [r for part in parts for r in part]
     order = {(sc, c): k for k, (sc, c) in enumerate((sc, c) for sc in scenarios for c in controllers)}
     rows.sort(key=lambda r: (order[(r["scenario"], r["controller"])], r["seed"]))

@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from herd_sim.progress import progress as _progress  # episodes, rate, ETA on a terminal only
+
 SCENARIO_OPTIONS = ("gaps", "density")
 COEFFICIENTS = ("fear", "separation", "cohesion", "alignment")
 ROW_FIELDS = ("key", "experiment", "scenario", "x", "setting", "controller", "model", "seed", "status", "steps",
@@ -325,14 +327,6 @@ def _drop_cut_off_line(path: Path) -> None:
         data = f.read()
         if not data.endswith(b"\n"):
             f.truncate(data.rfind(b"\n") + 1)
-
-
-def _progress(total: int, enabled: bool | None):
-    """A tqdm bar (episodes, rate, ETA) on a terminal; silent otherwise (CI logs stay short)."""
-    from tqdm import tqdm
-
-    enabled = sys.stderr.isatty() if enabled is None else enabled
-    return tqdm(total=total, unit="ep", disable=not enabled, smoothing=0.05, dynamic_ncols=True)
 
 
 # -- summary, figures, report ----------------------------------------------------------------

@@ -50,8 +50,8 @@ zeroes them (a ``reset`` restart keeps them). The node reports ``missed`` as the
 Node duties, in short: call :meth:`begin_episode` when an episode starts, :meth:`state_published`
 after publishing each new state that asks for an answer (not for a re-send, not for an episode's
 final state), :meth:`answer` for each force message, :meth:`observe_controller` while
-:attr:`watching_for_controller`, and :meth:`tick` periodically (the node: every 10 ms), carrying
-out each returned action at once.
+:attr:`watching_for_controller`, and :meth:`tick` periodically (the node: every
+:meth:`LockstepTimeouts.tick_period`), carrying out each returned action at once.
 """
 
 from __future__ import annotations
@@ -91,6 +91,14 @@ class LockstepTimeouts:
             if not low <= value <= high:  # also refuses NaN
                 raise ValueError(f"{f.name} must be in [{low}, {high}] s, got {value}")
             object.__setattr__(self, f.name, float(value))
+
+    def tick_period(self) -> float:
+        """How often a node should call :meth:`Lockstep.tick`, in seconds: a tenth of the
+        shortest of ``resend_s``, ``decision_timeout_s`` and ``controller_loss_s``, within
+        [0.01, 0.05] s, so no timeout fires more than 10 % (and 50 ms) late (defaults: 0.05 s).
+        Answers need no tick: :meth:`Lockstep.answer` hands out the ``Advance`` at once."""
+        shortest = min(self.resend_s, self.decision_timeout_s, self.controller_loss_s)
+        return min(0.05, max(0.01, shortest / 10.0))
 
 
 class Phase(enum.Enum):

@@ -32,6 +32,7 @@ import numpy as np
 import rclpy
 import rclpy.exceptions
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -115,15 +116,19 @@ class SimulatorNode(Node):
         self.shutdown_when_done = bool(p["shutdown_when_done"])
         self.sequence = EpisodeSequence(p["scenario"], int(p["seed"]), int(p["episodes"]), cfg, **options)
 
-        self.pub_sheep = self.create_publisher(PoseArray, t.SHEEP, t.stream())
-        self.pub_state = self.create_publisher(PointCloud2, t.SHEEP_STATE, t.stream())
-        self.pub_shepherd = self.create_publisher(PoseStamped, t.SHEPHERD, t.stream())
-        self.pub_odom = self.create_publisher(Odometry, t.SHEPHERD_ODOM, t.stream())
-        self.pub_map = self.create_publisher(OccupancyGrid, t.MAP, t.latched())
-        self.pub_goal = self.create_publisher(PointStamped, t.GOAL, t.latched())
-        self.pub_markers = self.create_publisher(MarkerArray, t.MARKERS, t.latched())
-        self.pub_episode = self.create_publisher(DiagnosticStatus, t.EPISODE, t.events())
-        self.pub_clock = self.create_publisher(Clock, t.CLOCK, t.stream())
+        # Publishers without rclpy's default QoS-event handlers (two per publisher, warning about
+        # an incompatible subscription, which warns on its own side too): each is a waitable
+        # that every wake-up of the executor walks, once per decision and per tick.
+        quiet = dict(event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self.pub_sheep = self.create_publisher(PoseArray, t.SHEEP, t.stream(), **quiet)
+        self.pub_state = self.create_publisher(PointCloud2, t.SHEEP_STATE, t.stream(), **quiet)
+        self.pub_shepherd = self.create_publisher(PoseStamped, t.SHEPHERD, t.stream(), **quiet)
+        self.pub_odom = self.create_publisher(Odometry, t.SHEPHERD_ODOM, t.stream(), **quiet)
+        self.pub_map = self.create_publisher(OccupancyGrid, t.MAP, t.latched(), **quiet)
+        self.pub_goal = self.create_publisher(PointStamped, t.GOAL, t.latched(), **quiet)
+        self.pub_markers = self.create_publisher(MarkerArray, t.MARKERS, t.latched(), **quiet)
+        self.pub_episode = self.create_publisher(DiagnosticStatus, t.EPISODE, t.events(), **quiet)
+        self.pub_clock = self.create_publisher(Clock, t.CLOCK, t.stream(), **quiet)
         self.create_subscription(WrenchStamped, t.FORCE, self._on_force, t.stream())
         self.create_service(Trigger, t.RESET_SERVICE, self._on_reset)
 
@@ -134,7 +139,9 @@ class SimulatorNode(Node):
         self.lockstep = Lockstep(self.timeouts, clock=time.monotonic) if self.mode == "lockstep" else None
         self._begin_episode()
         if self.mode == "lockstep":
-            self.create_timer(0.01, self._lockstep_tick)
+            # Answers advance the episode in _on_force at once; the tick only checks timeouts
+            # and the start wait (LockstepTimeouts.tick_period: a tenth of the shortest one).
+            self.create_timer(self.timeouts.tick_period(), self._lockstep_tick)
         else:
             period = cfg.episode.frame_skip * cfg.world.dt / float(p["realtime_factor"])
             self.create_timer(period, self._realtime_tick)
@@ -161,6 +168,8 @@ class SimulatorNode(Node):
         self.pub_markers.publish(m.world_markers(world, stamp))
         self.pub_episode.publish(m.episode_status(self.sequence.summary_values(missed_decisions=0)))
         self.command = np.zeros(2)
+        # Wall-clock decision rate of the episode (for its log line): first state out, decisions, last one.
+        self._wall: list = [None, 0, 0.0]
         action = self.lockstep.begin_episode() if self.lockstep is not None else None
         self.get_logger().info(f"episode {self.sequence.index + 1}/{self.sequence.episodes}: "
                                f"{self.sequence.kind} seed {self.sequence.seed + self.sequence.index}")
@@ -170,10 +179,14 @@ class SimulatorNode(Node):
         """Publish the current state (every state topic and /clock); returns its stamp in ns."""
         s = self.sequence.sim.state
         stamp = self._stamp()
+        # A controller's inputs (sheep/state + shepherd/odom) go out first and back to back, so
+        # that it wakes once for both and starts while the poses for viewers are built.
+        state = m.sheep_state_cloud(s.sheep_pos[0], s.sheep_vel[0], stamp)
+        odom = m.shepherd_odometry(s.shepherd_pos[0], s.shepherd_vel[0], stamp)
         self.pub_clock.publish(Clock(clock=stamp))
-        self.pub_state.publish(m.sheep_state_cloud(s.sheep_pos[0], s.sheep_vel[0], stamp))
+        self.pub_state.publish(state)
+        self.pub_odom.publish(odom)
         self.pub_sheep.publish(m.sheep_pose_array(s.sheep_pos[0], s.sheep_vel[0], stamp))
-        self.pub_odom.publish(m.shepherd_odometry(s.shepherd_pos[0], s.shepherd_vel[0], stamp))
         self.pub_shepherd.publish(m.shepherd_pose(s.shepherd_pos[0], s.shepherd_vel[0], stamp))
         self.last_state_ns = m.time_ns(stamp)
         return self.last_state_ns
@@ -181,6 +194,8 @@ class SimulatorNode(Node):
     def _send_state(self) -> None:
         """Lockstep: publish a new state that awaits its answer."""
         self.lockstep.state_published(self._publish_state())
+        if self._wall[0] is None:
+            self._wall[0] = time.monotonic()  # the episode's first state: its decision rate starts
 
     def _end_episode(self) -> None:
         # The final state closes the episode's trajectory (its metrics include it), so a bag of
@@ -191,8 +206,11 @@ class SimulatorNode(Node):
         values = self.sequence.summary_values(missed_decisions=ls.missed if ls is not None else 0)
         level = 0 if values["status"] == "success" else 1
         self.pub_episode.publish(m.episode_status(values, level=level))
+        first, decisions, last = self._wall
+        rate = (f", {decisions} decisions in {last - first:.3f} s wall ({decisions / (last - first):.1f}/s)"
+                if first is not None and decisions and last > first else "")
         self.get_logger().info(f"episode {self.sequence.index + 1} ended: {values['status']} after "
-                               f"{values['steps']} steps, shepherd path {float(values['shepherd_path_m']):.1f} m")
+                               f"{values['steps']} steps, shepherd path {float(values['shepherd_path_m']):.1f} m{rate}")
         if ls is not None:
             self.get_logger().debug(f"episode {self.sequence.index + 1} lockstep: {ls.missed} missed, "
                                     f"{ls.resends} re-sent, {ls.refused} refused answers")
@@ -211,6 +229,8 @@ class SimulatorNode(Node):
 
     # -- stepping ----------------------------------------------------------------------
     def _advance(self, force) -> None:
+        self._wall[1] += 1
+        self._wall[2] = time.monotonic()
         if self.sequence.apply(force):
             self._end_episode()
         elif self.lockstep is not None:

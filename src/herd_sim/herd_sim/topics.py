@@ -4,7 +4,7 @@ Names are relative (a node's namespace, default ``/herd``, is prepended), except
 Three QoS profiles cover every herd topic:
 
 - ``latched()``: reliable, transient-local, depth 1: what a late subscriber must still get
-  (map, goal, markers, the planner's path and roadmap);
+  (map, goal, markers, the planner's path, roadmap and geodesic field);
 - ``events()``: reliable, transient-local, depth 100: per-episode announcements (``episode``),
   so a controller or recorder that starts late still sees every episode begin and end;
 - ``stream()``: reliable, volatile, depth 10: per-decision data (states, forces, views).
@@ -34,10 +34,16 @@ FORCE = "shepherd/force"             # geometry_msgs/WrenchStamped, stamp = the 
 SUBGOAL = "subgoal"                  # geometry_msgs/PointStamped
 LOCAL_VIEW = "local_view"            # sensor_msgs/Image mono8 (the DQN's input frame)
 POLICY_MODE = "policy/mode"          # diagnostic_msgs/DiagnosticStatus (who decided, with a fallback)
+CONTROLLER_STATUS = "controller/status"  # diagnostic_msgs/DiagnosticStatus per episode (events): planner source, waits, fallbacks
 # planner
 PLAN_SERVICE = "plan"                # nav_msgs/srv/GetPlan
 PLAN_PATH = "plan_path"              # nav_msgs/Path (latched)
 ROADMAP_MARKERS = "markers/roadmap"  # visualization_msgs/MarkerArray (latched)
+# the planner's geodesic field of the current (map, goal), latched (herd_sim.planning: the format)
+PLANNER_FIELD = "planner/field"              # sensor_msgs/PointCloud2, rows x cols lattice (indices)
+PLANNER_FIELD_CHAIN = "planner/field/chain"  # sensor_msgs/PointCloud2, the roadmap chain
+PLANNER_FIELD_EXPLICIT = "planner/field/explicit"  # sensor_msgs/PointCloud2, lattice rows by value
+PLANNER_FIELD_INFO = "planner/field/info"    # diagnostic_msgs/DiagnosticStatus: key, raster, goal, parameters
 
 
 def latched():

@@ -19,3 +19,27 @@ def test_topics_the_recorder_cannot_or_would_not_take_do_not_hold_the_start():
              "/herd/reset/_service_event": (1, set())}                     # never recorded
     assert unrecorded_topics(graph) == []
     assert unrecorded_topics({"/other/x": (1, set())}, namespace="/other") == ["/other/x"]
+
+
+def test_the_planner_option_sets_the_controllers_planner_and_rows_show_its_source():
+    import argparse
+
+    from herd_sim.bringup import _episode_rows, controller_parameters, merge_controller_status, planner_parameters
+
+    def args(planner, params=(), planner_params=()):
+        return argparse.Namespace(model=None, fallback="", param=list(params), planner=planner,
+                                  planner_param=list(planner_params))
+
+    assert controller_parameters(args(True))["planner"] == "node"
+    assert controller_parameters(args(False))["planner"] == "inprocess"
+    assert controller_parameters(args(True, ["planner_timeout_s:=3.0"]))["planner_timeout_s"] == "3.0"
+    assert planner_parameters(args(True, planner_params=["n_nodes:=400"])) == {"n_nodes": "400"}
+    end = {"episode": "0", "seed": "0", "status": "success", "steps": "612", "shepherd_path_m": "188.1",
+           "flock_path_m": "50.9"}
+    status = {"0": {"episode": "0", "planner": "node", "planner_source": "fallback", "planner_wait_s": "1.502",
+                    "planner_fallbacks": "1", "planner_reason": "no planner field ...", "other": "x"}}
+    merged = merge_controller_status(dict(end), status)
+    assert merged["planner_source"] == "fallback" and "other" not in merged
+    row = _episode_rows([merged]).splitlines()[-1]
+    assert "fallback" in row and "1.502" in row
+    assert merge_controller_status(dict(end, episode="1"), status) == dict(end, episode="1")

@@ -46,6 +46,7 @@ import rclpy
 import rclpy.exceptions
 import rclpy.utilities
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -102,7 +103,7 @@ class RecorderConfig:
 class Recorder(Node):
     """Subscribes (raw) to the selected topics and writes them with :class:`BagWriter`."""
 
-    #: Messages taken from one subscription per callback (see ``_on_message``).
+    #: Messages taken from each subscription per callback (see ``_on_message``).
     DRAIN_LIMIT = 256
 
     def __init__(self, **kwargs):
@@ -161,6 +162,7 @@ class Recorder(Node):
         self._use_sim_time = bool(self.get_parameter("use_sim_time").value)
         self._subscriptions_by_topic = {}
         self._subscriptions_by_channel = {}
+        self._requested: dict[str, tuple[QosRecord, str, int]] = {}  # topic: (QoS, type, publishers seen)
         self._warned: set[str] = set()
         self._failed = False
         self.received = 0
@@ -183,6 +185,7 @@ class Recorder(Node):
         for name, types in select_topics(graph, self.config.topics, self.config.namespace,
                                          self.config.include_clock):
             if name in self._subscriptions_by_topic:
+                self._check_new_publishers(name)
                 continue
             if len(types) != 1:
                 self._warn_once(name, f"topic {name} has several types {types}; not recorded")
@@ -207,34 +210,71 @@ class Recorder(Node):
         except (BagError, LookupError, ValueError) as err:
             self._warn_once(name, f"topic {name}: {err}; not recorded")
             return
-        qos = to_rclpy(request_qos(offered, self.config.queue_depth))
+        requested = request_qos(offered, self.config.queue_depth)
+        # No QoS-event handlers (rclpy's default adds two per subscription, to warn about an
+        # incompatible publisher or type): each is a waitable that every executor wake-up
+        # walks, a third of the recorder's CPU at ~9 messages per lockstep decision.
+        # ``_check_new_publishers`` gives the same warnings from the graph poll instead.
         sub = self.create_subscription(
-            cls, name, functools.partial(self._on_message, channel), qos, raw=True)
+            cls, name, functools.partial(self._on_message, channel), to_rclpy(requested), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self._subscriptions_by_topic[name] = sub
         self._subscriptions_by_channel[channel] = sub
+        self._requested[name] = (requested, type_name, len(infos))
         latched = " (transient_local)" if all(o.latched for o in offered) else ""
         self.get_logger().info(f"subscribed to {name} [{type_name}]{latched}")
+
+    def _check_new_publishers(self, name: str) -> None:
+        """When a subscribed topic's publisher count changed: warn (once per topic) about a
+        publisher of another type or with a QoS the subscription cannot match."""
+        requested, type_name, seen = self._requested[name]
+        count = self.count_publishers(name)
+        if count == seen:
+            return
+        self._requested[name] = (requested, type_name, count)
+        for info in self.get_publishers_info_by_topic(name):
+            offered = from_rclpy(info.qos_profile)
+            if info.topic_type != type_name:
+                self._warn_once(f"{name}/type", f"topic {name}: a publisher of type {info.topic_type} "
+                                                f"appeared; recording {type_name} only")
+            elif ((requested.reliability == "reliable" and offered.reliability != "reliable")
+                  or (requested.latched and not offered.latched)):
+                self._warn_once(f"{name}/qos", f"topic {name}: a new publisher offers incompatible QoS "
+                                               f"({offered.reliability}, {offered.durability}; recording "
+                                               f"{requested.reliability}, {requested.durability}); "
+                                               "its messages are not recorded")
 
     def _on_message(self, channel: int, data: bytes, info: dict) -> None:
         if self._failed:
             return
         try:
             self._store(channel, data, info)
-            # Fast path: take whatever else is already queued on this subscription now, instead
-            # of one message per executor wake-up (rclpy's executor costs far more per message
-            # than the bag writer does).  Bounded, so timers and other topics still get a turn.
-            sub = self._subscriptions_by_channel.get(channel)
-            if sub is not None:
-                with sub.handle:
-                    for _ in range(self.DRAIN_LIMIT):
-                        taken = sub.handle.take_message(sub.msg_type, True)
-                        if taken is None:
-                            break
-                        self._store(channel, taken[0], taken[1])
+            # Fast path: take whatever else is already queued, on this subscription and on
+            # every other one, instead of one message per executor wake-up: rclpy's executor
+            # costs far more per message than the bag writer does, and a lockstep decision
+            # brings ~9 messages on 8 topics within a millisecond or so.  Bounded per
+            # subscription, so timers still get a turn.  The log time is the DDS reception
+            # time either way (``_store``).
+            self._drain(channel)
+            for other in list(self._subscriptions_by_channel):
+                if other != channel:
+                    self._drain(other)
         except BagError as err:
             self._failed = True
             self.get_logger().fatal(f"{err}; stopping")
             self.context.try_shutdown()
+
+    def _drain(self, channel: int) -> None:
+        """Store what is queued on ``channel``'s subscription (at most ``DRAIN_LIMIT``)."""
+        sub = self._subscriptions_by_channel.get(channel)
+        if sub is None:
+            return
+        with sub.handle:
+            for _ in range(self.DRAIN_LIMIT):
+                taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    break
+                self._store(channel, taken[0], taken[1])
 
     def _store(self, channel: int, data: bytes, info: dict) -> None:
         if self._use_sim_time:

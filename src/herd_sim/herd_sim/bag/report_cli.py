@@ -24,6 +24,8 @@ import json
 import sys
 from pathlib import Path
 
+from herd_sim.progress import progress
+
 from .errors import BagError
 from .report import NoStatesError, format_table, plot_episode, report_bag
 
@@ -38,9 +40,11 @@ def _write_outputs(report, png_dir: Path | None, json_path: Path | None) -> list
         except OSError as err:
             raise ValueError(f"cannot create picture directory {str(png_dir)!r}: "
                              f"{err.strerror}") from None
-        for ep in report.episodes:
-            out = png_dir / f"{report.path.stem}_episode{ep.episode:03d}.png"
-            pictures.append(str(plot_episode(ep, out)))
+        with progress(len(report.episodes), unit="ep", desc="pictures") as bar:  # a terminal only
+            for ep in report.episodes:
+                out = png_dir / f"{report.path.stem}_episode{ep.episode:03d}.png"
+                pictures.append(str(plot_episode(ep, out)))
+                bar.update(1)
     if json_path is not None:
         data = report.to_dict()
         if pictures:

@@ -1,0 +1,540 @@
+"""Realizability: can the local-view network copy a steering-point teacher? (issue 22, arm 1)
+
+``realizability --out out/realize --view view --train-decisions 30000 --epochs 4``
+
+Before any RL, measure how well the Q-network (``herd_policy.network.QNetwork``, the Nature CNN,
+one output per steering-point action) can copy the teacher from what it sees:
+
+1. **collect**: the teacher (``herd_policy.expert.SnappedTargetRule``: the complex rule's steering
+   target snapped to the 64 steering-point actions of ``herd_policy.steering_actions``, executed
+   by the rule's tracker ``complex-steering``) drives its own episodes in evaluation conditions
+   (fear fixed, no violations, the step limit) on the seeds ``--train-seed + j`` (training rows)
+   and ``--heldout-seed + j`` (held-out rows), scenarios in turn, ``--envs`` at a time; every
+   decision stores the trainer's view (``herd_policy.observation.Observer``: static layer, flock
+   circle, sub-goal, goal, shepherd; 4-frame stack as in training) and the teacher's label. The
+   label change rate per decision (consecutive decisions of an episode) is counted here.
+2. **train** the network as a classifier: softmax cross-entropy on the labels, Adam, uniform
+   batches, ``--epochs`` passes, one thread; after each epoch, agreement on the held-out rows:
+   exact, within one neighbouring action (ring and angle each at most one step apart) and same
+   angle (any ring).
+3. **closed loop**: the clone acts greedily through the same tracker on ``--eval-episodes``
+   seeds per scenario from ``--eval-seed`` (the evaluator's seeds: ``evaluate --seed`` gives the
+   teacher's and the rule's numbers on the same episodes); success, time of successes, and the
+   teacher's agreement with the clone on the clone's own states (the teacher runs alongside,
+   labelling without acting, as a DAgger labeller would).
+
+Views (``--view``):
+
+- ``view``: the trainer's default view, unchanged (4 channels).
+- ``view+plan``: a fifth channel with what the teacher's target is computed from but the view
+  does not show: the group the rule pushes (its sheep's circle, drawn like the view's flock
+  circle: in collect mode a sub-group, not the whole flock) and the rule's milestone M1 (drawn
+  1 px like the goal, at the border when outside), on a blank map (walls' outside kept). The
+  rule computes both from the observation (the rule's grouping and the roadmap's
+  milestones), so a deployed clone could draw them too; the default view is not changed.
+
+``--anchor group`` rings the group the rule pushes instead of the whole flock (the teacher
+``snapped-target-complex-group``); ``--angles`` / ``--radius-offsets`` change the action set
+(the network has one output per action).
+
+Also reported: how much of the label a fixed geometric reading of the view explains (the angle
+opposite the view's sub-goal as seen from the flock centre), as a floor for the clone.
+
+Outputs in ``--out``: ``summary.json`` (config, every number), ``summary.md``, ``curve.csv``
+(per epoch), ``clone.pt`` (the network's ``config`` and ``state_dict``, the action set and view).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+VIEWS = ("view", "view+plan")
+
+
+@dataclass(frozen=True)
+class RealizabilityConfig:
+    """Every setting of one realizability measurement (decisions, episodes, seeds, px)."""
+
+    view: str = "view"
+    scenarios: tuple = ("filter-0", "filter-1")
+    train_decisions: int = 30_000
+    heldout_decisions: int = 5_000
+    train_seed: int = 2_100_000
+    heldout_seed: int = 2_200_000
+    eval_seed: int = 2_000_000
+    eval_episodes: int = 50
+    """Closed-loop episodes per scenario (0: skip the closed loop)."""
+    envs: int = 16
+    """Episodes run side by side while collecting."""
+    epochs: int = 4
+    batch: int = 64
+    lr: float = 2.5e-4
+    seed: int = 0
+    """torch initialisation and batch order."""
+    max_steps: int = 5000
+    fear: float = 15.0
+    frame_skip: int | None = None
+    """Decision period in simulation steps (None: the sim config's, 5)."""
+    angles: int = 16
+    radius_offsets: tuple = (2.5, 6.0, 12.0, 20.0)
+    anchor: str = "flock"
+    """The teacher's rings about ``flock`` (all sheep, the circle the view draws) or ``group``
+    (the group the rule pushes; ``herd_policy.expert.SnappedTargetRule``)."""
+
+    def __post_init__(self) -> None:
+        if self.anchor not in ("flock", "group"):
+            raise ValueError(f"anchor must be flock or group, got {self.anchor!r}")
+        if self.view not in VIEWS:
+            raise ValueError(f"view must be one of {VIEWS}, got {self.view!r}")
+        for name in ("train_decisions", "envs", "epochs", "batch"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        for name in ("heldout_decisions", "eval_episodes"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        if not (self.lr > 0 and np.isfinite(self.lr)):
+            raise ValueError(f"lr must be > 0, got {self.lr}")
+        if self.frame_skip is not None and (not isinstance(self.frame_skip, int) or self.frame_skip < 1):
+            raise ValueError(f"frame_skip must be an integer >= 1 or None, got {self.frame_skip!r}")
+        self.actions()  # validates angles and offsets
+
+    def actions(self):
+        from herd_policy.steering_actions import SteeringActionParams
+
+        return SteeringActionParams(angles=self.angles, radius_offsets=tuple(self.radius_offsets))
+
+    @property
+    def in_channels(self) -> int:
+        return 5 if self.view == "view+plan" else 4
+
+    def sim_config(self):
+        from herd_sim.evaluate import build_config
+
+        cfg = build_config(max_steps=self.max_steps, fear=self.fear)
+        return cfg if self.frame_skip is None else cfg.replace(episode={"frame_skip": self.frame_skip})
+
+
+# -- the views --------------------------------------------------------------------------------
+class Views:
+    """The trainer's view of B environments, plus the ``view+plan`` channel when asked."""
+
+    def __init__(self, view: str):
+        from herd_policy.env import EnvConfig
+        from herd_policy.observation import Observer
+
+        env = EnvConfig()
+        self.view = view
+        self.observer = Observer(env.planner, env.sheep_mode)
+        self.depth = env.frame_stack
+        self._blank: dict[tuple, object] = {}
+
+    def frames(self, worlds, shepherd, sheep) -> tuple[np.ndarray, np.ndarray]:
+        """``(frames (B, 84, 84) uint8, sub-goals (B, 2))`` exactly as the trainer renders them."""
+        seen = self.observer.observe(worlds, shepherd, sheep)
+        return seen.frames, seen.subgoal
+
+    def plan_frame(self, world, shepherd, group_sheep, milestone) -> np.ndarray:
+        """The ``view+plan`` channel: the pushed group's circle and the milestone on a blank map."""
+        from herd_policy.render import StaticLayer, render
+
+        layer = self.observer.layer(world)
+        key = (layer.height_cells, layer.width_cells)
+        blank = self._blank.get(key)
+        if blank is None:
+            blank = self._blank[key] = StaticLayer.from_occupancy(np.zeros(key, dtype=np.uint8))
+        return render(blank, shepherd, group_sheep, milestone)
+
+
+# -- rollouts ---------------------------------------------------------------------------------
+@dataclass
+class Rollout:
+    """What a run of episodes produced (one row per decision where recorded)."""
+
+    frames: np.ndarray  # (T, 84, 84) uint8, the view of each decision
+    extra: np.ndarray | None  # (T, 84, 84) uint8, the view+plan channel
+    stack: np.ndarray  # (T, depth) int64: rows of ``frames`` forming each decision's stack, oldest first
+    label: np.ndarray  # (T,) teacher label
+    action: np.ndarray  # (T,) action taken (= label for the teacher)
+    episode: np.ndarray  # (T,) episode number in this rollout
+    view_angle: np.ndarray  # (T,) angle index opposite the view's sub-goal, seen from the flock centre
+    results: list = field(default_factory=list)  # finished episodes: dicts
+    decisions: int = 0
+
+    def inputs(self, rows: np.ndarray) -> np.ndarray:
+        """Network inputs ``(len(rows), C, 84, 84)`` uint8 of decisions ``rows``."""
+        x = self.frames[self.stack[rows]]
+        if self.extra is not None:
+            x = np.concatenate([x, self.extra[rows][:, None]], axis=1)
+        return x
+
+
+def episode_stream(scenarios, seed: int, cfg) -> Iterator:
+    """Episodes ``seed + j`` of each scenario in turn (j = 0, 1, ...)."""
+    from herd_sim.episode import make_episode
+
+    j = 0
+    while True:
+        for kind in scenarios:
+            yield make_episode(kind, seed + j, cfg)
+        j += 1
+
+
+def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions: int | None = None,
+        record: bool = True, log=print) -> Rollout:
+    """Run episodes from the iterable ``episodes`` (``n_envs`` at a time, refilled as they end)
+    with the teacher acting (``net`` None) or the clone acting greedily (the teacher labelling);
+    stop after ``decisions`` decisions (None: when the episodes run out)."""
+    import torch
+
+    from herd_policy.expert import SnappedTargetRule
+    from herd_policy.steering_actions import nearest_action
+    from herd_sim.control import observe
+    from herd_sim.episode import HerdSim, flock_centre
+
+    actions = rc.actions()
+    views = Views(rc.view)
+    source = iter(episodes)
+    first = [spec for _, spec in zip(range(n_envs), source)]
+    sim = HerdSim(first, cfg)
+    b = len(first)
+    teachers = [SnappedTargetRule(actions=actions, anchor=rc.anchor) for _ in range(b)]
+    for t, spec in zip(teachers, first):
+        t.reset(spec.scene.world, cfg, spec.seed)
+    uid = list(range(b))
+    next_uid = b
+    fresh = np.ones(b, dtype=bool)
+    depth = views.depth
+    history = np.zeros((b, depth), dtype=np.int64)  # recorded rows of each slot's stack
+    live_stack = np.zeros((b, rc.in_channels, 84, 84), dtype=np.uint8)  # the clone's input
+    rec = {k: [] for k in ("frames", "extra", "stack", "label", "action", "episode", "view_angle")}
+    results: list[dict] = []
+    total = 0
+    t0, next_log = time.perf_counter(), 5_000
+    exhausted = False
+    force = np.zeros((b, 2))
+    while True:
+        running = np.flatnonzero(~sim.done)
+        if running.size == 0 or (decisions is not None and total >= decisions):
+            break
+        worlds = [sim.episodes[i].scene.world for i in running]
+        s = sim.state
+        obs = [observe(sim, int(i)) for i in running]
+        labels = np.array([teachers[i].rule_action(o) for i, o in zip(running, obs)], dtype=np.int64)
+        frames, subgoal = views.frames(worlds, s.shepherd_pos[running], s.sheep_pos[running])
+        extra = None
+        if rc.view == "view+plan":
+            extra = np.stack([views.plan_frame(w, s.shepherd_pos[i], s.sheep_pos[i][teachers[i].rule.group.members],
+                                               teachers[i].rule.milestone) for w, i in zip(worlds, running)])
+        # the stacks: a fresh episode repeats its first frame (FrameStack.reset)
+        for k, i in enumerate(running):
+            if fresh[i]:
+                live_stack[i, :depth] = frames[k]
+            else:
+                live_stack[i, :depth - 1] = live_stack[i, 1:depth].copy()
+                live_stack[i, depth - 1] = frames[k]
+            if extra is not None:
+                live_stack[i, depth] = extra[k]
+        if net is None:
+            chosen = labels
+        else:
+            with torch.inference_mode():
+                chosen = net(torch.from_numpy(live_stack[running])).argmax(dim=1).numpy().astype(np.int64)
+        for k, i in enumerate(running):
+            force[i] = teachers[i].track(obs[k], int(chosen[k]))
+        if record:
+            centre = flock_centre(s.sheep_pos[running])
+            behind = centre - (subgoal - centre)  # the point opposite the sub-goal
+            view_angle = nearest_action(behind, s.sheep_pos[running], actions) % actions.angles
+            base = total
+            for k, i in enumerate(running):
+                row = base + k
+                history[i] = row if fresh[i] else np.append(history[i, 1:], row)
+                rec["stack"].append(history[i].copy())
+            rec["frames"].append(frames)
+            if extra is not None:
+                rec["extra"].append(extra)
+            rec["label"].append(labels)
+            rec["action"].append(chosen)
+            rec["episode"].append(np.array([uid[i] for i in running]))
+            rec["view_angle"].append(view_angle)
+        fresh[running] = False
+        total += running.size
+        sim.step(force)
+        for i in running:
+            if not sim.done[i]:
+                continue
+            r = sim.result(int(i))
+            t = teachers[i]
+            results.append(dict(episode=uid[i], scenario=r.scenario, seed=r.seed, status=r.status, steps=r.steps,
+                                decisions=t.decisions, label_changes=t.label_changes))
+            if not exhausted and (decisions is None or total < decisions):
+                spec = next(source, None)
+                if spec is None:
+                    exhausted = True
+                    continue
+                sim.replace(int(i), spec)
+                t.reset(spec.scene.world, cfg, spec.seed)
+                uid[i], next_uid = next_uid, next_uid + 1
+                fresh[i] = True
+                force[i] = 0.0
+        if total >= next_log:
+            log(f"  {total:,} decisions, {len(results)} episodes done, {time.perf_counter() - t0:.0f} s")
+            next_log += 5_000
+    cat = lambda k, dtype: np.concatenate(rec[k]).astype(dtype) if rec[k] else np.zeros((0,), dtype)  # noqa: E731
+    return Rollout(
+        frames=np.concatenate(rec["frames"]) if rec["frames"] else np.zeros((0, 84, 84), np.uint8),
+        extra=np.concatenate(rec["extra"]) if rec["extra"] else None,
+        stack=np.stack(rec["stack"]) if rec["stack"] else np.zeros((0, depth), np.int64),
+        label=cat("label", np.int64), action=cat("action", np.int64), episode=cat("episode", np.int64),
+        view_angle=cat("view_angle", np.int64), results=results, decisions=total)
+
+
+# -- measures ---------------------------------------------------------------------------------
+def label_changes(r: Rollout, rc: RealizabilityConfig) -> dict:
+    """Share of consecutive decisions (same episode) whose label changes: at all, beyond one
+    neighbouring action, in angle by more than one step, and to the opposite half (>= 90 deg)."""
+    from herd_policy.steering_actions import grid_distance
+
+    order = np.lexsort((np.arange(len(r.label)), r.episode))
+    lab, ep = r.label[order], r.episode[order]
+    same = ep[1:] == ep[:-1]
+    a, b = lab[1:][same], lab[:-1][same]
+    if a.size == 0:
+        return dict(pairs=0)
+    dr, dk = grid_distance(a, b, rc.actions())
+    quarter = rc.angles / 4.0
+    return dict(pairs=int(a.size), changed=float(np.mean(a != b)), beyond_neighbour=float(np.mean((dr > 1) | (dk > 1))),
+                angle_changed=float(np.mean(dk > 0)), angle_beyond_one=float(np.mean(dk > 1)),
+                ring_changed=float(np.mean(dr > 0)), opposite_half=float(np.mean(dk >= quarter)))
+
+
+def agreement(pred: np.ndarray, label: np.ndarray, rc: RealizabilityConfig) -> dict:
+    """Exact, within-one-neighbour and same-angle agreement of ``pred`` with ``label`` (both (T,))."""
+    from herd_policy.steering_actions import grid_distance
+
+    if len(label) == 0:
+        return dict(rows=0)
+    dr, dk = grid_distance(pred, label, rc.actions())
+    return dict(rows=int(len(label)), exact=float(np.mean(pred == label)),
+                neighbour=float(np.mean((dr <= 1) & (dk <= 1))), same_angle=float(np.mean(dk == 0)),
+                angle_within_one=float(np.mean(dk <= 1)))
+
+
+def outcome(results: list[dict], scenarios) -> dict:
+    out = {}
+    for sc in scenarios:
+        sel = [r for r in results if r["scenario"] == sc]
+        succ = [r["steps"] for r in sel if r["status"] == "success"]
+        out[sc] = dict(episodes=len(sel), success=len(succ) / max(len(sel), 1),
+                       time_success=float(np.mean(succ)) if succ else None)
+    return out
+
+
+def predict(net, data: Rollout, rows: np.ndarray, batch: int = 256) -> np.ndarray:
+    import torch
+
+    out = []
+    with torch.inference_mode():
+        for k in range(0, len(rows), batch):
+            out.append(net(torch.from_numpy(data.inputs(rows[k:k + batch]))).argmax(dim=1).numpy())
+    return np.concatenate(out) if out else np.zeros(0, np.int64)
+
+
+def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=print):
+    """The network trained on ``train``'s labels; returns (net, curve rows)."""
+    import torch
+    from torch.nn import functional as F
+
+    from herd_policy.network import QNetwork
+
+    torch.manual_seed(rc.seed)
+    rng = np.random.default_rng(rc.seed)
+    net = QNetwork(n_actions=rc.actions().n_actions, in_channels=rc.in_channels)
+    opt = torch.optim.Adam(net.parameters(), lr=rc.lr)
+    n = len(train.label)
+    probe = rng.choice(n, size=min(n, 5_000), replace=False)
+    held = np.arange(len(heldout.label))
+    curve = []
+    t0 = time.perf_counter()
+    for epoch in range(1, rc.epochs + 1):
+        net.train()
+        perm = rng.permutation(n)
+        losses = []
+        for k in range(0, n, rc.batch):
+            rows = perm[k:k + rc.batch]
+            logits = net(torch.from_numpy(train.inputs(rows)))
+            loss = F.cross_entropy(logits, torch.from_numpy(train.label[rows]))
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            losses.append(loss.item())
+        net.eval()
+        row = dict(epoch=epoch, updates=epoch * int(np.ceil(n / rc.batch)), loss=float(np.mean(losses)),
+                   wall_s=time.perf_counter() - t0,
+                   **{f"train_{k}": v for k, v in agreement(predict(net, train, probe), train.label[probe], rc).items()
+                      if k != "rows"},
+                   **{f"heldout_{k}": v for k, v in agreement(predict(net, heldout, held), heldout.label, rc).items()
+                      if k != "rows"})
+        curve.append(row)
+        log(f"  epoch {epoch}: loss {row['loss']:.3f}, train exact {row.get('train_exact', 0):.3f}, held-out exact "
+            f"{row.get('heldout_exact', float('nan')):.3f} / neighbour {row.get('heldout_neighbour', float('nan')):.3f}, "
+            f"{row['wall_s']:.0f} s")
+    return net, curve
+
+
+def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict:
+    """Collect, train, evaluate (module docstring); writes the outputs when ``out`` is given."""
+    import torch
+
+    cfg = rc.sim_config()
+    t0 = time.perf_counter()
+    log(f"collect: {rc.train_decisions:,} training decisions of the teacher (seeds {rc.train_seed}..)")
+    train = run(episode_stream(rc.scenarios, rc.train_seed, cfg), cfg, rc, rc.envs, decisions=rc.train_decisions,
+                log=log)
+    log(f"collect: {rc.heldout_decisions:,} held-out decisions (seeds {rc.heldout_seed}..)")
+    heldout = run(episode_stream(rc.scenarios, rc.heldout_seed, cfg), cfg, rc, rc.envs,
+                  decisions=rc.heldout_decisions, log=log) if rc.heldout_decisions else \
+        replace(train, frames=train.frames[:0], stack=train.stack[:0], label=train.label[:0], results=[])
+    t_collect = time.perf_counter() - t0
+    both = Rollout(frames=np.zeros((0, 84, 84), np.uint8), extra=None, stack=np.zeros((0, 4), np.int64),
+                   label=np.concatenate([train.label, heldout.label]),
+                   action=np.concatenate([train.action, heldout.action]),
+                   episode=np.concatenate([train.episode, heldout.episode + 10**9]),
+                   view_angle=np.concatenate([train.view_angle, heldout.view_angle]))
+    counts = np.bincount(train.label, minlength=rc.actions().n_actions).astype(np.float64)
+    share = counts / max(counts.sum(), 1.0)
+    rings = np.bincount(train.label // rc.angles, minlength=len(rc.radius_offsets)) / max(len(train.label), 1)
+    summary: dict = dict(
+        config=asdict(rc), frame_skip=cfg.episode.frame_skip,
+        teacher=dict(label_changes=label_changes(both, rc),
+                     train_episodes=outcome(train.results, rc.scenarios),
+                     heldout_episodes=outcome(heldout.results, rc.scenarios),
+                     label_entropy_bits=float(-np.sum(share[share > 0] * np.log2(share[share > 0]))),
+                     majority_label=float(share.max()),
+                     ring_share=[round(float(r), 4) for r in rings],
+                     view_geometry_angle=agreement(heldout.view_angle, heldout.label % rc.angles, rc)),
+        collect_s=t_collect)
+    log(f"teacher label changes: {summary['teacher']['label_changes']}")
+    log(f"train: {len(train.label):,} rows, {rc.epochs} epochs of batch {rc.batch}, lr {rc.lr}")
+    net, curve = train_clone(train, heldout, rc, log)
+    summary["curve"] = curve
+    summary["heldout"] = curve[-1] if curve else {}
+    summary["train_s"] = curve[-1]["wall_s"] if curve else 0.0
+    del train  # the frames: hundreds of MB at the default size
+    if rc.eval_episodes:
+        from herd_sim.episode import make_episode
+
+        specs = [make_episode(sc, rc.eval_seed + i, cfg) for sc in rc.scenarios for i in range(rc.eval_episodes)]
+        log(f"closed loop: the clone on {rc.eval_episodes} seeds per scenario from {rc.eval_seed}")
+        t1 = time.perf_counter()
+        loop = run(specs, cfg, rc, len(specs), net=net, record=True, log=log)
+        summary["closed_loop"] = dict(outcome(loop.results, rc.scenarios),
+                                      on_policy_agreement=agreement(loop.action, loop.label, rc),
+                                      clone_label_changes=label_changes(replace(loop, label=loop.action), rc),
+                                      episodes=[{k: r[k] for k in ("scenario", "seed", "status", "steps")}
+                                                for r in sorted(loop.results, key=lambda r: (r["scenario"], r["seed"]))],
+                                      wall_s=time.perf_counter() - t1)
+        log(f"closed loop: {summary['closed_loop'][rc.scenarios[0]]} ... "
+            f"on-policy agreement {summary['closed_loop']['on_policy_agreement']}")
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        torch.save({"network": net.config, "state_dict": net.state_dict(), "view": rc.view,
+                    "actions": asdict(rc.actions()), "realizability": asdict(rc)}, out / "clone.pt")
+        (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
+        if curve:
+            with open(out / "curve.csv", "w", newline="") as f:
+                w = csv.DictWriter(f, fieldnames=list(curve[0]))
+                w.writeheader()
+                w.writerows(curve)
+        (out / "summary.md").write_text(format_summary(summary))
+    return summary
+
+
+def format_summary(s: dict) -> str:
+    rc = s["config"]
+    lines = [f"# realizability: view `{rc['view']}`, {rc['train_decisions']:,} training decisions, {rc['epochs']} epochs",
+             "", "| measure | value |", "|---|---|"]
+    lc = s["teacher"]["label_changes"]
+    for k in ("changed", "beyond_neighbour", "angle_beyond_one", "opposite_half"):
+        if k in lc:
+            lines.append(f"| teacher label change rate: {k} | {lc[k]:.3f} |")
+    for sc, o in s["teacher"]["train_episodes"].items():
+        lines.append(f"| teacher success while collecting, {sc} | {o['success']:.3f} ({o['episodes']} episodes) |")
+    h = s.get("heldout", {})
+    for k in ("exact", "neighbour", "same_angle"):
+        if f"heldout_{k}" in h:
+            lines.append(f"| held-out agreement: {k} | {h[f'heldout_{k}']:.3f} |")
+    g = s["teacher"].get("view_geometry_angle") or {}
+    if "same_angle" in g:
+        lines.append(f"| angle opposite the view's sub-goal = teacher's angle | {g['same_angle']:.3f} |")
+    cl = s.get("closed_loop")
+    if cl:
+        for sc in rc["scenarios"]:
+            o = cl[sc]
+            t = "-" if o["time_success"] is None else f"{o['time_success']:.0f}"
+            lines.append(f"| clone closed-loop success, {sc} | {o['success']:.3f} of {o['episodes']} (time {t}) |")
+        a = cl["on_policy_agreement"]
+        if "exact" in a:
+            lines.append(f"| teacher agreement on the clone's states: exact / neighbour | {a['exact']:.3f} / {a['neighbour']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    d = RealizabilityConfig()
+    p = argparse.ArgumentParser(prog="realizability", description=__doc__.split("\n\n")[0])
+    p.add_argument("--out", default=None, help="folder for summary.json/md, curve.csv, clone.pt")
+    p.add_argument("--view", default=d.view, choices=VIEWS)
+    p.add_argument("--scenario", default=",".join(d.scenarios), help="scenario kinds, comma separated")
+    for name in ("train_decisions", "heldout_decisions", "train_seed", "heldout_seed", "eval_seed", "eval_episodes",
+                 "envs", "epochs", "batch", "seed", "max_steps", "angles"):
+        p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
+    p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--fear", type=float, default=d.fear)
+    p.add_argument("--frame-skip", type=int, default=None, help="decision period in steps (default: the sim config's)")
+    p.add_argument("--radius-offsets", default=",".join(str(o) for o in d.radius_offsets),
+                   help="px beyond the flock radius, comma separated")
+    p.add_argument("--anchor", default=d.anchor, choices=("flock", "group"),
+                   help="the teacher's rings about the whole flock or the group the rule pushes")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    import torch
+
+    torch.set_num_threads(max(1, args.threads))
+    try:
+        rc = RealizabilityConfig(
+            view=args.view, scenarios=tuple(s.strip() for s in args.scenario.split(",") if s.strip()),
+            train_decisions=args.train_decisions, heldout_decisions=args.heldout_decisions,
+            train_seed=args.train_seed, heldout_seed=args.heldout_seed, eval_seed=args.eval_seed,
+            eval_episodes=args.eval_episodes, envs=args.envs, epochs=args.epochs, batch=args.batch, lr=args.lr,
+            seed=args.seed, max_steps=args.max_steps, fear=args.fear, frame_skip=args.frame_skip, angles=args.angles,
+            radius_offsets=tuple(float(o) for o in args.radius_offsets.split(",") if o.strip()), anchor=args.anchor)
+        from herd_sim.scenarios import SCENARIOS
+
+        for sc in rc.scenarios:
+            if sc not in SCENARIOS:
+                raise ValueError(f"unknown scenario {sc!r}; choose from {', '.join(SCENARIOS)}")
+    except ValueError as err:
+        print(f"realizability: error: {err}", file=sys.stderr)
+        return 2
+    summary = measure(rc, Path(args.out) if args.out else None, log=lambda m: print(m, flush=True))
+    print(format_summary(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,84 @@
+"""The realizability measurement on a tiny fixture: collect -> train -> held-out agreement ->
+closed loop, in seconds; the recorded stacks are the trainer's views."""
+
+import json
+
+import numpy as np
+import pytest
+
+from herd_policy.env import EnvConfig
+from herd_policy.observation import Observer
+from herd_policy.realizability import RealizabilityConfig, agreement, label_changes, main, run, episode_stream
+
+TINY = ["--train-decisions", "96", "--heldout-decisions", "32", "--epochs", "1", "--batch", "16",
+        "--eval-episodes", "1", "--max-steps", "60", "--envs", "2"]
+
+
+@pytest.mark.parametrize("view", ["view", "view+plan"])
+def test_tiny_measurement_runs_end_to_end(tmp_path, view, capsys):
+    out = tmp_path / view
+    assert main(TINY + ["--view", view, "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["config"]["view"] == view and s["frame_skip"] == 5
+    h = s["heldout"]
+    assert h["epoch"] == 1 and 0.0 <= h["heldout_exact"] <= h["heldout_neighbour"] <= 1.0
+    assert 0.0 <= s["teacher"]["label_changes"]["changed"] <= 1.0
+    cl = s["closed_loop"]
+    assert {r["scenario"] for r in cl["episodes"]} == {"filter-0", "filter-1"}
+    assert all(r["seed"] == 2_000_000 for r in cl["episodes"])
+    assert cl["on_policy_agreement"]["rows"] > 0
+    for name in ("summary.md", "curve.csv", "clone.pt"):
+        assert (out / name).stat().st_size > 0
+    import torch
+
+    ckpt = torch.load(out / "clone.pt", weights_only=False)
+    assert ckpt["network"]["n_actions"] == 64 and ckpt["network"]["in_channels"] == (5 if view == "view+plan" else 4)
+    assert "held-out agreement" in capsys.readouterr().out
+
+
+def test_recorded_stacks_are_the_trainers_views():
+    rc = RealizabilityConfig(max_steps=40)
+    cfg = rc.sim_config()
+    r = run(episode_stream(rc.scenarios, 7, cfg), cfg, rc, 2, decisions=20, log=lambda m: None)
+    assert r.frames.shape == (20, 84, 84) and r.stack.shape == (20, 4) and r.extra is None
+    # the first decision of each episode repeats its frame; later ones shift in one frame each
+    long = 0
+    for e in np.unique(r.episode):
+        rows = np.flatnonzero(r.episode == e)
+        assert r.stack[rows[0]].tolist() == [rows[0]] * 4
+        if len(rows) >= 4:
+            assert r.stack[rows[1]].tolist() == [rows[0]] * 3 + [rows[1]]
+            assert r.stack[rows[3]].tolist() == rows[:4].tolist()
+            long += 1
+    assert long >= 2
+    # frame 0 of episode 0 is the Observer's view of the episode's initial state
+    from herd_sim.episode import make_episode
+
+    spec = make_episode(rc.scenarios[0], 7, cfg)
+    s0 = spec.initial
+    expected = Observer(EnvConfig().planner, EnvConfig().sheep_mode).observe(
+        [spec.scene.world], s0.shepherd_pos, s0.sheep_pos).frames[0]
+    np.testing.assert_array_equal(r.frames[0], expected)
+    assert np.array_equal(r.action, r.label)  # the teacher acts on its own labels
+
+
+def test_measures():
+    rc = RealizabilityConfig()
+    lab = np.array([0, 1, 17, 40])
+    assert agreement(lab, lab, rc)["exact"] == 1.0
+    a = agreement(np.array([1, 18, 8, 40]), lab, rc)
+    assert a["exact"] == 0.25 and a["neighbour"] == 0.75 and a["same_angle"] == 0.25
+    from herd_policy.realizability import Rollout
+
+    r = Rollout(frames=np.zeros((0, 84, 84), np.uint8), extra=None, stack=np.zeros((0, 4), np.int64),
+                label=np.array([3, 3, 4, 4, 12, 5, 5]), action=np.zeros(7, np.int64),
+                episode=np.array([0, 0, 0, 0, 0, 1, 1]), view_angle=np.zeros(7, np.int64))
+    lc = label_changes(r, rc)
+    assert lc["pairs"] == 5 and lc["changed"] == pytest.approx(2 / 5)
+    assert lc["beyond_neighbour"] == pytest.approx(1 / 5) and lc["opposite_half"] == pytest.approx(1 / 5)
+
+
+def test_bad_arguments_are_refused(capsys):
+    assert main(["--view", "view", "--scenario", "moon"]) == 2
+    assert main(["--radius-offsets", "3,2"]) == 2
+    assert "error" in capsys.readouterr().err
