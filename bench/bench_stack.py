@@ -4,7 +4,7 @@ Usage::
 
     python bench/bench_stack.py [--controllers dqn,simple] [--models untrained,shipped]
                                 [--record both|on|off] [--steps 3000] [--repeat 1]
-                                [--demo 1] [--model PATH]
+                                [--demo 1] [--model PATH] [--param NAME:=VALUE]
     python bench/bench_stack.py --bag out/demo/run.mcap    # only the rate read from a bag
 
 Runs the bring-up on `open` (seed 1, fear 0: the time limit makes every run the same length) and
@@ -82,13 +82,14 @@ def run_bringup(args: list[str], out: Path, domain: int, bag: Path | None) -> di
     return json.loads((out / "summary.json").read_text())
 
 
-def measure(controller: str, model: str | None, record: bool, steps: int, workdir: Path, domain: int) -> tuple[int, float]:
+def measure(controller: str, model: str | None, record: bool, steps: int, workdir: Path, domain: int,
+            params: list[str] = ()) -> tuple[int, float]:
     """One benchmark run: (decisions, seconds) by the bag's forces (record) or the simulator's log."""
     tag = f"{controller}-{Path(model).stem if model else 'rule'}-{'rec' if record else 'norec'}-{domain}"
     out = workdir / tag
     args = ["--controller", controller, "--scenario", "open", "--seed", "1", "--fear", "0", "--max-steps", str(steps)]
     if controller.startswith("dqn"):
-        args += ["--model", model]
+        args += ["--model", model] + [a for p in params for a in ("--param", p)]
     bag = workdir / f"{tag}.mcap" if record else None
     run_bringup(args, out, domain, bag)
     if bag is not None:
@@ -97,10 +98,10 @@ def measure(controller: str, model: str | None, record: bool, steps: int, workdi
     return sim_log_rate(out / "simulator.log")
 
 
-def demo(workdir: Path, domain: int) -> tuple[int, float, str]:
+def demo(workdir: Path, domain: int, params: list[str] = ()) -> tuple[int, float, str]:
     """``make demo``'s episode (shipped model): (decisions, seconds, outcome) from its bag."""
     out, bag = workdir / f"demo-{domain}", workdir / f"demo-{domain}.mcap"
-    summary = run_bringup(DEMO_ARGS, out, domain, bag)
+    summary = run_bringup(DEMO_ARGS + [a for p in params for a in ("--param", p)], out, domain, bag)
     ep = summary["episodes"][0]
     n, secs = bag_rate(bag)
     return n - 1, secs, f"{ep['status']} in {ep['steps']} steps"
@@ -117,6 +118,8 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="runs of each configuration (shared cores: take the best)")
     ap.add_argument("--demo", type=int, default=1, help="runs of make demo's episode (0: none)")
     ap.add_argument("--bag", default=None, help="only print the decision rate of this bag and exit")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a parameter of the DQN node for every DQN run and the demo, e.g. ensemble_workers:=1")
     ap.add_argument("--planner-report", type=int, default=1,
                     help="1: also the planner node vs in-process comparison, field latency, GetPlan round trip (0: not)")
     args = ap.parse_args()
@@ -140,12 +143,12 @@ def main() -> None:
         for c, name, path in configs:
             for record in records:
                 for _ in range(args.repeat):
-                    n, secs = measure(c, path, record, args.steps, tmp, domain)
+                    n, secs = measure(c, path, record, args.steps, tmp, domain, args.param)
                     domain += 1
                     print(f"{c:>10} {name:>10} {'on' if record else 'off':>6} {n:>9} {secs:>8.2f} {n / secs:>11.1f}",
                           flush=True)
         for _ in range(args.demo):
-            n, secs, outcome = demo(tmp, domain)
+            n, secs, outcome = demo(tmp, domain, args.param)
             domain += 1
             print(f"make demo (shipped ensemble, recorded; bag, first to last {FORCE_TOPIC}): "
                   f"{n} decisions in {secs:.2f} s = {n / secs:.1f} decisions/s; {outcome}", flush=True)

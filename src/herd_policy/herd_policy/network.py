@@ -14,6 +14,9 @@ Q-values, bit for bit, as the members one after another: see :meth:`QEnsemble.fo
 
 from __future__ import annotations
 
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -72,10 +75,15 @@ class QEnsemble(nn.Module):
     This is Averaged-DQN's estimate (Anschel et al. 2017) used at acting time: DQN's greedy
     policy swings between nearby snapshots of one run, and their average is steadier than any
     one of them. Same call signature and output as :class:`QNetwork`.
+
+    ``workers`` (attribute, default 1): threads the members' own layers are spread over when
+    autograd is off (see :meth:`forward`); each member still runs on one thread with the same
+    operations, so the Q-values do not depend on it.
     """
 
-    def __init__(self, members: list[QNetwork]):
+    def __init__(self, members: list[QNetwork], workers: int = 1):
         super().__init__()
+        self.workers = int(workers)
         members = list(members)
         if not members:
             raise ValueError("QEnsemble needs at least one member network")
@@ -102,7 +110,11 @@ class QEnsemble(nn.Module):
         on the same operands as :meth:`forward_members` (convs 3 in one grouped call and the
         linear layers as one batched matmul would round differently). Its Q-values equal
         :meth:`forward_members`' bit for bit (test_network.py checks it on the shipped model's
-        frames); at batch 1 it costs ~0.6x of the members one after another.
+        frames); at batch 1 it costs ~0.6x of the members one after another. With ``workers`` > 1
+        the members after conv 2 are shared out over that many threads (the calling one and
+        ``workers - 1`` of a pool; each thread runs its members with one torch thread): at
+        batch 1 the members' weights (~32 MB for five, read once per call) are then read by
+        two cores at once.
         With autograd on it is :meth:`forward_members` (gradients reach the members).
         """
         x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
@@ -147,12 +159,48 @@ class QEnsemble(nn.Module):
         w = self._batched_weights()
         h = F.conv2d(x, w["conv1"][0], w["conv1"][1], stride=w["conv1"][2]).relu_()
         h = F.conv2d(h, w["conv2"][0], w["conv2"][1], stride=w["conv2"][2], groups=len(self.members)).relu_()
-        out = []
-        for part, (cw, cb, stride), fc in zip(h.split(w["split"], dim=1), w["conv3"], w["fc"]):
-            z = F.conv2d(part, cw, cb, stride=stride).relu_().flatten(1)
-            for i, (lw, lb) in enumerate(fc):
-                z = F.linear(z, lw, lb)
-                if i + 1 < len(fc):
-                    z = z.relu_()
-            out.append(z)
+        jobs = list(zip(h.split(w["split"], dim=1), w["conv3"], w["fc"]))
+        workers = max(1, min(self.workers, len(jobs)))
+        if workers == 1:
+            return torch.stack(_member_tails(jobs)).mean(dim=0)
+        # Contiguous shares, the calling thread's first: the outputs stay in member order.
+        bounds = [len(jobs) * k // workers for k in range(workers + 1)]
+        shares = [jobs[bounds[k]:bounds[k + 1]] for k in range(workers)]
+        inference = torch.is_inference_mode_enabled()
+        futures = [_pool(workers - 1).submit(_member_tails, share, inference) for share in shares[1:]]
+        out = _member_tails(shares[0])
+        for f in futures:
+            out += f.result()
         return torch.stack(out).mean(dim=0)
+
+
+def _member_tails(jobs: list, inference: bool | None = None) -> list[torch.Tensor]:
+    """Conv 3 and the linear layers of some members: ``jobs`` of (conv 2 output part, conv 3
+    weights, linear weights). ``inference`` (on a pool thread: the caller's mode; grad is off)."""
+    if inference is not None:
+        with torch.inference_mode() if inference else torch.no_grad():
+            return _member_tails(jobs)
+    out = []
+    for part, (cw, cb, stride), fc in jobs:
+        z = F.conv2d(part, cw, cb, stride=stride).relu_().flatten(1)
+        for i, (lw, lb) in enumerate(fc):
+            z = F.linear(z, lw, lb)
+            if i + 1 < len(fc):
+                z = z.relu_()
+        out.append(z)
+    return out
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """The process's pool for ensemble members (grown to ``threads`` threads when asked for more);
+    its threads run torch with one thread each."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers < threads:
+            _POOL = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="qensemble",
+                                       initializer=torch.set_num_threads, initargs=(1,))
+        return _POOL

@@ -7,7 +7,9 @@ driving a :class:`herd_policy.controller.DQNController`, plus the DQN's input fr
 
 Parameters (read-only): ``model`` (model file; empty = the shipped
 ``share/herd_policy/models/filter-dqfd-patience-ensemble.pt``, five snapshots averaged), ``epsilon`` (random-action probability, default 0),
-``threads`` (torch threads, default 1), ``fallback`` (a rule controller, e.g. ``simple``, that
+``threads`` (torch threads, default 1), ``ensemble_workers`` (threads an ensemble model's members are
+shared out over, each member on one: default 2, bit-identical Q-values for any value;
+:class:`herd_policy.network.QEnsemble`), ``fallback`` (a rule controller, e.g. ``simple``, that
 takes over from a crossed termination limit until the flock is back inside the penalty
 thresholds or on a stall in geodesic progress: :class:`herd_policy.fallback.DQNWithFallback`;
 default '' = the DQN alone), ``fallback_params`` (its YAML; '' = the shipped
@@ -29,12 +31,13 @@ from pathlib import Path
 
 import torch
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from sensor_msgs.msg import Image
 
 from herd_policy.controller import DQNController
 from herd_policy.fallback import DQNWithFallback, FallbackParams
 from herd_policy.model import ModelError, shipped_model_path
+from herd_policy.network import QEnsemble
 from herd_sim import topics
 from herd_sim.controller_node import ControllerNode, run
 from herd_sim.controllers import load_params
@@ -52,6 +55,10 @@ class PolicyNode(ControllerNode):
         self.declare_parameter("threads", 1, ParameterDescriptor(
             description="torch threads for inference (batch 1 gains nothing from more)", read_only=True))
         torch.set_num_threads(max(1, int(self.get_parameter("threads").value)))
+        self.declare_parameter("ensemble_workers", 2, ParameterDescriptor(
+            description="threads an ensemble's members are shared out over (1 = one after another; "
+                        "the Q-values are the same)", read_only=True,
+            integer_range=[IntegerRange(from_value=1, to_value=16, step=1)]))
         self.declare_parameter("epsilon", 0.0, ParameterDescriptor(
             description="probability of a random action", read_only=True,
             floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1.0)]))
@@ -63,6 +70,10 @@ class PolicyNode(ControllerNode):
             ctrl = DQNController(model, epsilon=float(self.get_parameter("epsilon").value))
         except ModelError as err:
             raise ValueError(str(err)) from err
+        if isinstance(ctrl.net, QEnsemble):
+            # Lockstep leaves the simulator idle while the policy decides: a second core reads
+            # half of the members' weights (a decision's largest cost, memory-bound at batch 1).
+            ctrl.net.workers = int(self.get_parameter("ensemble_workers").value)
         self.declare_parameter("fallback_params", "", ParameterDescriptor(
             description="YAML of the fallback's thresholds ('' = share/herd_policy/config/fallback.yaml)",
             read_only=True))

@@ -38,3 +38,85 @@ def test_bad_config_raises():
         QNetwork.from_config({"n_actions": 8, "dropout": 0.1})
     with pytest.raises(ValueError, match="n_actions"):
         QNetwork(n_actions=0)
+
+
+# -- the ensemble's batched forward ------------------------------------------------------------
+# QEnsemble runs its members as one network when autograd is off (acting); it must give the
+# Q-values of the members one after another bit for bit, on the frames the shipped model sees.
+
+def _shipped_frames(decisions_per_episode: int = 150):
+    """Frame stacks ``(N, 4, 84, 84)`` uint8 the shipped ensemble sees acting in-process: make
+    demo's episode (filter-1 seed 0) and two others, with the network and model file as shipped."""
+    import numpy as np
+
+    from herd_policy.actions import action_to_force
+    from herd_policy.controller import DQNController
+    from herd_sim.control import Observation
+    from herd_sim.params import SimConfig
+    from herd_sim.sequence import EpisodeSequence
+
+    ctrl = DQNController()  # the shipped default model
+    cfg = SimConfig()
+    stacks = []
+    for kind, seed in (("filter-1", 0), ("filter-0", 3), ("random", 1)):
+        seq = EpisodeSequence(kind, seed, 1, cfg)
+        seq.start_next()
+        ctrl.reset(seq.world, cfg, seed)
+        for k in range(decisions_per_episode):
+            s = seq.sim.state
+            obs = Observation(s.sheep_pos[0].copy(), s.sheep_vel[0].copy(), s.shepherd_pos[0].copy(),
+                              s.shepherd_vel[0].copy(), seq.world.goal, seq.world.goal_radius, 5 * k)
+            stacks.append(ctrl.observe(obs))
+            with torch.inference_mode():
+                q = ctrl.net(torch.from_numpy(stacks[-1])).numpy()[0]
+            force = action_to_force(np.array([int(np.argmax(q))]), ctrl.rng, ctrl.actions)[0]  # as act()
+            if seq.apply(force):
+                break
+    return ctrl.net, torch.from_numpy(np.concatenate(stacks))
+
+
+@pytest.fixture(scope="module")
+def shipped():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # the policy node's setting
+    try:
+        yield _shipped_frames()
+    finally:
+        torch.set_num_threads(threads)
+
+
+def test_the_batched_ensemble_equals_its_members_bit_for_bit_on_the_shipped_models_frames(shipped):
+    net, frames = shipped
+    assert len(net.members) == 5 and frames.shape[0] >= 300
+    try:
+        with torch.inference_mode():
+            for batch in (1, 8, 64):  # acting is batch 1; evaluation and training batch more
+                for i in range(0, frames.shape[0], batch):
+                    x = frames[i:i + batch]
+                    reference = net.forward_members(x)
+                    for workers in (1, 2, 3):  # the policy node's default is 2
+                        net.workers = workers
+                        assert torch.equal(net(x), reference), f"frames {i}..{i + batch}, {workers} workers"
+        with torch.no_grad():  # a pool thread takes the caller's mode
+            net.workers = 2
+            assert torch.equal(net(frames[:4]), net.forward_members(frames[:4]))
+    finally:
+        net.workers = 1
+
+
+def test_the_batched_ensemble_follows_changed_weights_and_leaves_autograd_to_the_members(shipped):
+    from herd_policy.network import QEnsemble
+
+    torch.manual_seed(1)
+    ens = QEnsemble([QNetwork(), QNetwork()])
+    obs = shipped[1][:4]
+    with torch.no_grad():
+        before = ens(obs)
+        ens.members[1].head[2].bias.add_(1.0)  # in place: the batched weights are rebuilt
+        after = ens(obs)
+        assert torch.equal(after, ens.forward_members(obs)) and torch.allclose(after, before + 0.5)
+        ens.members[0].load_state_dict(ens.members[1].state_dict())
+        assert torch.equal(ens(obs), ens.forward_members(obs))
+    q = ens(obs)  # autograd on: the members' own forward, gradients reach them
+    q.sum().backward()
+    assert all(p.grad is not None for p in ens.parameters())

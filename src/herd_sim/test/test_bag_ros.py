@@ -376,6 +376,47 @@ def test_recorder_process_finishes_the_file_on_signal(ros, tmp_path, sig):
     assert index.message_count == 40 and index.rosbag2_metadata["message_count"] == 40
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_right_after_a_burst_still_gives_every_message_in_a_complete_bag(ros, tmp_path, sig):
+    # The recorder takes queued messages every DRAIN_PERIOD; a signal only stops its loop
+    # between two takes, and stopping takes what is still queued: nothing is cut or left behind.
+    out = tmp_path / "burst.mcap"
+    proc = _spawn_recorder(ros.domain, out, "/herd/sheep")
+    try:
+        sim = ros.node("sim")
+        pub = sim.create_publisher(PoseArray, "/herd/sheep", 1000)
+        assert ros.spin_until(lambda: pub.get_subscription_count() >= 1, timeout=20.0)
+        pub.publish(_sheep(0))  # the recorder's side of the match is up once this is in the bag
+        assert wait_until(lambda: _recoverable(out) == 1, timeout=10.0)
+        n = 400
+        for i in range(1, n):
+            pub.publish(_sheep(i))
+        time.sleep(0.05)  # delivered (loopback), most of it still queued at the recorder
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    index = open_bag(out)
+    assert index.message_count == n, err
+    assert [msg for _t, msg, _l, _p in iter_messages(out)] == [_sheep(i) for i in range(n)]
+
+
+def test_a_publisher_with_an_incompatible_qos_on_a_recorded_topic_is_reported_once(ros, tmp_path):
+    sim = ros.node("sim")
+    pub = sim.create_publisher(PoseArray, "/herd/sheep", 10)  # reliable: recorded reliable
+    rec = _recorder(ros, tmp_path / "qos.mcap")
+    assert ros.spin_until(lambda: rec.recorded_topics == ["/herd/sheep"])
+    assert not rec._warned
+    best_effort = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+    other = ros.node("other").create_publisher(PoseArray, "/herd/sheep", best_effort)
+    assert ros.spin_until(lambda: "/herd/sheep/qos" in rec._warned)
+    assert other.get_subscription_count() == 0  # DDS does not match it: the warning says why
+    assert pub.get_subscription_count() == 1
+
+
 def test_sigkill_mid_run_leaves_a_recoverable_bag(ros, tmp_path, capsys):
     out = tmp_path / "killed.mcap"
     proc = _spawn_recorder(ros.domain, out, "/herd/sheep")

@@ -375,3 +375,24 @@ def test_a_duration_that_is_not_a_number_is_refused(value):
 def test_integer_durations_are_stored_as_floats():
     t = LockstepTimeouts(controller_loss_s=5)
     assert t.controller_loss_s == 5.0 and isinstance(t.controller_loss_s, float)
+
+
+def test_the_tick_period_is_a_tenth_of_the_shortest_timeout_within_10_to_50_ms():
+    assert LockstepTimeouts().tick_period() == 0.05  # defaults: resend 0.5 s -> 50 ms
+    assert LockstepTimeouts(decision_timeout_s=0.3).tick_period() == pytest.approx(0.03)
+    assert LockstepTimeouts(resend_s=0.01).tick_period() == 0.01  # never below 10 ms
+    assert LockstepTimeouts(resend_s=60.0, decision_timeout_s=60.0, controller_loss_s=600.0).tick_period() == 0.05
+    # settle_s and start_timeout_s may be 0 and do not shorten it (the first state is at most one tick late)
+    assert LockstepTimeouts(settle_s=0.0, start_timeout_s=0.0).tick_period() == 0.05
+
+
+def test_a_timeout_checked_at_the_tick_period_fires_at_most_a_tick_late(clock):
+    t = LockstepTimeouts(resend_s=0.2, decision_timeout_s=1.0)
+    ls = started(clock, t)
+    period, fired = t.tick_period(), None
+    for k in range(1, 200):
+        clock.advance(period)
+        if isinstance(ls.tick(), Resend):
+            fired = k * period
+            break
+    assert fired is not None and t.resend_s < fired <= t.resend_s + period + 1e-9

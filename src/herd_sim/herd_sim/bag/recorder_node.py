@@ -15,9 +15,18 @@ reliable, transient-local only if all are, so latched topics (map, goal) are rec
 published before the recorder started.  The offered profiles and the type hash are stored as
 channel metadata, so the player republishes with the same QoS.
 
+Messages are taken in batches, every ``Recorder.DRAIN_PERIOD`` s (10 ms) from every
+subscription, not one per executor wake-up: rclpy's executor costs far more per wake-up than the
+bag writer per message, and a lockstep decision brings ~9 messages on 8 topics.  Each message's
+log time is its DDS reception time, so the batching changes no time in the bag; the subscription
+queues (``queue_depth``) hold what arrives in between, and stopping takes what is still queued.
+A publisher of another type or an incompatible QoS that appears on a recorded topic is reported
+from the graph poll (once per topic).
+
 The output is checked (directory exists and is writable, file does not exist unless
 ``overwrite``) before anything is subscribed: a bad path exits at once with status 1.
-SIGINT/SIGTERM (or ``duration``) finish the file (summary, rosbag2 metadata); after SIGKILL
+SIGINT/SIGTERM (or ``duration``) finish the file (summary, rosbag2 metadata): a signal only
+asks the loop to stop, between two takes, so it never cuts a message or a chunk; after SIGKILL
 the file is missing only its last chunk (at most ``flush_interval`` seconds or ``chunk_size``
 bytes of data) and ``bag_recover`` restores the rest.
 
@@ -37,6 +46,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import functools
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -46,10 +56,12 @@ import rclpy
 import rclpy.exceptions
 import rclpy.utilities
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.callback_groups import CallbackGroup
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
 
 from herd_sim.ros_params import float_range, int_range
 
@@ -100,10 +112,27 @@ class RecorderConfig:
             raise ValueError(f"namespace {self.namespace!r} must start with '/'")
 
 
+class _TakenByTimer(CallbackGroup):
+    """The recorder's subscriptions: the executor never waits on them or runs their callback
+    (it only waits on what its callback group lets it execute); ``Recorder._drain_all`` takes
+    their messages from a timer."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
 class Recorder(Node):
     """Subscribes (raw) to the selected topics and writes them with :class:`BagWriter`."""
 
-    #: Messages taken from each subscription per callback (see ``_on_message``).
+    #: Seconds between two takes of every subscription's queued messages (see the module docstring).
+    DRAIN_PERIOD = 0.01
+    #: At most this many messages (or ``queue_depth``, if more) per subscription and take.
     DRAIN_LIMIT = 256
 
     def __init__(self, **kwargs):
@@ -167,8 +196,11 @@ class Recorder(Node):
         self._failed = False
         self.received = 0
         self._started = time.monotonic()
+        self._taken_by_timer = _TakenByTimer()
+        self._drain_limit = max(self.DRAIN_LIMIT, self.config.queue_depth)
         self.discover()
         self.create_timer(self.config.discovery_period, self.discover)
+        self.create_timer(self.DRAIN_PERIOD, self._drain_all)
         self.create_timer(min(self.config.flush_interval / 2.0, 0.25), self._flush_tick)
         what = (", ".join(self.config.topics) if self.config.topics
                 else f"topics under {self.config.namespace}"
@@ -212,11 +244,11 @@ class Recorder(Node):
             return
         requested = request_qos(offered, self.config.queue_depth)
         # No QoS-event handlers (rclpy's default adds two per subscription, to warn about an
-        # incompatible publisher or type): each is a waitable that every executor wake-up
-        # walks, a third of the recorder's CPU at ~9 messages per lockstep decision.
-        # ``_check_new_publishers`` gives the same warnings from the graph poll instead.
+        # incompatible publisher or type; the executor would walk them on every wake-up):
+        # ``_check_new_publishers`` gives those warnings from the graph poll instead.
         sub = self.create_subscription(
             cls, name, functools.partial(self._on_message, channel), to_rclpy(requested), raw=True,
+            callback_group=self._taken_by_timer,
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         self._subscriptions_by_topic[name] = sub
         self._subscriptions_by_channel[channel] = sub
@@ -245,36 +277,33 @@ class Recorder(Node):
                                                "its messages are not recorded")
 
     def _on_message(self, channel: int, data: bytes, info: dict) -> None:
+        """Store one message (the subscriptions' callback, should an executor run it)."""
         if self._failed:
             return
         try:
             self._store(channel, data, info)
-            # Fast path: take whatever else is already queued, on this subscription and on
-            # every other one, instead of one message per executor wake-up: rclpy's executor
-            # costs far more per message than the bag writer does, and a lockstep decision
-            # brings ~9 messages on 8 topics within a millisecond or so.  Bounded per
-            # subscription, so timers still get a turn.  The log time is the DDS reception
-            # time either way (``_store``).
-            self._drain(channel)
-            for other in list(self._subscriptions_by_channel):
-                if other != channel:
-                    self._drain(other)
         except BagError as err:
-            self._failed = True
-            self.get_logger().fatal(f"{err}; stopping")
-            self.context.try_shutdown()
+            self._fail(err)
 
-    def _drain(self, channel: int) -> None:
-        """Store what is queued on ``channel``'s subscription (at most ``DRAIN_LIMIT``)."""
-        sub = self._subscriptions_by_channel.get(channel)
-        if sub is None:
+    def _drain_all(self) -> None:
+        """Store what is queued on every subscription (the drain timer; also when stopping)."""
+        if self._failed or self.writer.closed:
             return
-        with sub.handle:
-            for _ in range(self.DRAIN_LIMIT):
-                taken = sub.handle.take_message(sub.msg_type, True)
-                if taken is None:
-                    break
-                self._store(channel, taken[0], taken[1])
+        try:
+            for channel, sub in list(self._subscriptions_by_channel.items()):
+                with sub.handle:
+                    for _ in range(self._drain_limit):
+                        taken = sub.handle.take_message(sub.msg_type, True)
+                        if taken is None:
+                            break
+                        self._store(channel, taken[0], taken[1])
+        except BagError as err:
+            self._fail(err)
+
+    def _fail(self, err: BagError) -> None:
+        self._failed = True
+        self.get_logger().fatal(f"{err}; stopping")
+        self.context.try_shutdown()
 
     def _store(self, channel: int, data: bytes, info: dict) -> None:
         if self._use_sim_time:
@@ -291,9 +320,7 @@ class Recorder(Node):
         try:
             self.writer.maybe_flush()
         except BagError as err:
-            self._failed = True
-            self.get_logger().fatal(f"{err}; stopping")
-            self.context.try_shutdown()
+            self._fail(err)
             return
         if self.config.duration and time.monotonic() - self._started >= self.config.duration:
             self.get_logger().info(f"duration {self.config.duration} s reached")
@@ -305,7 +332,11 @@ class Recorder(Node):
             self.get_logger().warning(text)
 
     def close(self) -> None:
-        """Finish the bag file (idempotent)."""
+        """Take what is still queued, then finish the bag file (idempotent)."""
+        try:
+            self._drain_all()
+        except Exception:  # the context may be gone already (a signal): the handles with it
+            pass
         for sub in list(self._subscriptions_by_topic.values()):
             self.destroy_subscription(sub)
         self._subscriptions_by_topic.clear()
@@ -348,13 +379,29 @@ def _cli_overrides(argv: list[str]) -> list[Parameter]:
 
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
-    rclpy.init(args=argv)
+    # rclpy's own handlers would shut the context down and raise KeyboardInterrupt wherever the
+    # signal lands, e.g. between taking a message and writing it, or inside a chunk.  Here a
+    # signal sets a flag (and wakes the executor); the loop stops between two callbacks.
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = {"signal": None, "wake": None}
+
+    def on_signal(signum, frame):
+        stop["signal"] = signum
+        if stop["wake"] is not None:
+            stop["wake"].trigger()
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, on_signal)
     node = None
     status = 0
     try:
         overrides = _cli_overrides(rclpy.utilities.remove_ros_args(argv)[1:])
         node = Recorder(parameter_overrides=overrides)
-        rclpy.spin(node)
+        stop["wake"] = node.create_guard_condition(lambda: None)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while stop["signal"] is None and node.context.ok():
+            executor.spin_once(timeout_sec=0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (BagError, ValueError, rclpy.exceptions.ParameterException,
