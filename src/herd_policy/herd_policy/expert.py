@@ -27,7 +27,18 @@ def nearest_action(force: np.ndarray) -> np.ndarray:
     return np.argmax(f @ DIRECTIONS.T, axis=1)
 
 
-class SnappedRule:
+class _ForwardsPlannerField:
+    """``herd_sim.planning.PlannerFieldUser``, forwarded to the wrapped ``self.rule``."""
+
+    @property
+    def needs_planner_field(self) -> bool:
+        return bool(getattr(self.rule, "needs_planner_field", False))
+
+    def use_planner_field(self, field, world) -> str:
+        return self.rule.use_planner_field(field, world) if hasattr(self.rule, "use_planner_field") else ""
+
+
+class SnappedRule(_ForwardsPlannerField):
     """``herd_sim.control.Controller``: a rule's force snapped to the nearest action direction."""
 
     def __init__(self, rule: str = "complex", actions: ActionParams | None = None, **rule_params):
@@ -39,14 +50,6 @@ class SnappedRule:
     @property
     def subgoal(self):
         return self.rule.subgoal
-
-    # herd_sim.planning.PlannerFieldUser, forwarded to the rule
-    @property
-    def needs_planner_field(self) -> bool:
-        return bool(getattr(self.rule, "needs_planner_field", False))
-
-    def use_planner_field(self, field, world) -> str:
-        return self.rule.use_planner_field(field, world) if hasattr(self.rule, "use_planner_field") else ""
 
     def reset(self, world, cfg, seed: int) -> None:
         self.rule.reset(world, cfg, seed)
@@ -74,7 +77,7 @@ def snapped_complex(**rule_params) -> SnappedRule:
     return SnappedRule("complex", **rule_params)
 
 
-class SnappedTargetRule:
+class SnappedTargetRule(_ForwardsPlannerField):
     """``herd_sim.control.Controller``: the teacher of steering-point actions (issue 22).
 
     Each decision the rule (``complex-steering``, found by name: the complex rule with
@@ -120,14 +123,6 @@ class SnappedTargetRule:
     @property
     def stop_turns(self) -> int:
         return int(getattr(self.rule, "stop_turns", 0))
-
-    # herd_sim.planning.PlannerFieldUser, forwarded to the rule (as SnappedRule does)
-    @property
-    def needs_planner_field(self) -> bool:
-        return bool(getattr(self.rule, "needs_planner_field", False))
-
-    def use_planner_field(self, field, world) -> str:
-        return self.rule.use_planner_field(field, world) if hasattr(self.rule, "use_planner_field") else ""
 
     def reset(self, world, cfg, seed: int) -> None:
         self.rule.reset(world, cfg, seed)
