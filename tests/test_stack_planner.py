@@ -156,21 +156,23 @@ def test_a_controller_up_5s_before_the_planner_waits_then_plans_in_process_and_t
     try:
         ctl = _start([_exe("herd_sim", "controller"), "complex"], tmp_path / "controller.log", env)
         # open, fear 0: every episode runs to its step limit; seed 2's goal differs from seed 1's
-        sim = _start(_sim_argv("open", 1, 2, 3000, "-p", "fear:=0.0"), tmp_path / "simulator.log", env)
+        sim = _start(_sim_argv("open", 1, 3, 3000, "-p", "fear:=0.0"), tmp_path / "simulator.log", env)
         t0 = time.monotonic()
         # At least 5 s, and until the controller has answered (it answers only after its wait for a
         # field has timed out), so a slow start under load cannot let the planner in first.
         lst.spin_until(lambda: time.monotonic() - t0 > 5.0 and len(lst.forces) > 0, 90.0)
         planner = _start([_exe("herd_planner", "planner")], tmp_path / "planner.log", env)
         assert lst.spin_until(lst.finished, 120), (tmp_path / "simulator.log").read_text()[-3000:]
-        lst.spin_until(lambda: len(lst.status) >= 2, 5.0)
-        first, second = lst.status["0"], lst.status["1"]
+        lst.spin_until(lambda: len(lst.status) >= 3, 5.0)
+        first, last = lst.status["0"], lst.status["2"]
         assert first["planner_source"] == "fallback" and "planner_timeout_s = 1.5 s" in first["planner_reason"]
         assert float(first["planner_wait_s"]) >= 1.5 and first["planner_timeouts"] == "1"
-        assert second["planner_source"] == "node" and second["planner_fallbacks"] == "1", second
-        assert [int(v["steps"]) for v in lst.ends()] == [3000, 3000]  # both episodes ran to their limit
+        # The planner needs a few seconds to come up: the second episode may still fall back (how
+        # fast the first one runs depends on the machine); by the third it serves the field.
+        assert last["planner_source"] == "node" and last["planner_fallbacks"] in ("1", "2"), last
+        assert [int(v["steps"]) for v in lst.ends()] == [3000, 3000, 3000]  # every episode ran to its limit
         log = (tmp_path / "controller.log").read_text()
-        assert log.count("planning in-process for this episode") == 1, log
+        assert log.count("planning in-process for this episode") == int(last["planner_fallbacks"]), log
         assert sim.wait(timeout=30) == 0
     finally:
         _stop(ctl, sim, planner)
