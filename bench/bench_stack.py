@@ -12,8 +12,8 @@ measures decisions/s with process start-up excluded:
 
 - recorded runs (``--record on``): from the bag, first to last ``/herd/shepherd/force`` log
   time, (n - 1) / span (the issue's measure);
-- unrecorded runs (``--record off``): from the simulator's end-of-episode log line (decisions
-  between its first state and its last answer, on the simulator's clock).
+- unrecorded runs (``--record off``): from the simulator's end-of-episode log line (its first
+  to its last decision, the same measure on the simulator's clock).
 
 The DQN runs each of ``--models``: ``untrained`` (one seeded QNetwork, the old benchmark's cost),
 ``shipped`` (the default model, ``filter-dqfd-patience-ensemble.pt``: five members averaged) or
@@ -41,7 +41,7 @@ from herd_sim.bag.reader import iter_raw
 
 FORCE_TOPIC = "/herd/shepherd/force"
 DEMO_ARGS = ["--controller", "dqn", "--scenario", "filter-1", "--seed", "0", "--episodes", "1"]
-_RATE = re.compile(r"ended: \S+ after \d+ steps.*?, (\d+) decisions in ([0-9.]+) s wall")
+_RATE = re.compile(r"ended: \S+ after \d+ steps.*?, \d+ decisions, (\d+) in ([0-9.]+) s wall")
 
 
 def untrained_model(path: Path) -> Path:
@@ -95,7 +95,7 @@ def measure(controller: str, model: str | None, record: bool, steps: int, workdi
     if bag is not None:
         n, secs = bag_rate(bag)
         return n - 1, secs  # n forces: n - 1 decision periods between the first and the last
-    return sim_log_rate(out / "simulator.log")
+    return sim_log_rate(out / "simulator.log")  # also n - 1 periods
 
 
 def demo(workdir: Path, domain: int, params: list[str] = ()) -> tuple[int, float, str]:

@@ -27,7 +27,8 @@ import tempfile
 import time
 from pathlib import Path
 
-_RATE = re.compile(r"ended: \S+ after \d+ steps.*?, (\d+) decisions in ([0-9.]+) s wall")
+# The simulator's end-of-episode line: "..., N decisions, N-1 in S s wall after the first (R/s)".
+_RATE = re.compile(r"ended: \S+ after \d+ steps.*?, \d+ decisions, (\d+) in ([0-9.]+) s wall")
 
 
 def _exe(pkg: str, name: str) -> str:

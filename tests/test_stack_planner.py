@@ -187,11 +187,16 @@ def test_a_planner_killed_mid_episode_leaves_the_episode_on_its_field_and_the_ne
     ctl = sim = planner = None
     try:
         planner = _start([_exe("herd_planner", "planner")], tmp_path / "planner.log", env)
-        ctl = _start([_exe("herd_sim", "controller"), "complex"], tmp_path / "controller.log", env)
+        # A new participant's endpoints reach another one within ~0.2 s, or after ~2.5 s when a
+        # discovery message is lost (Fast DDS on loopback, measured): the waits are long enough
+        # for that, and the simulator's decision timeout longer than them.
+        ctl = _start([_exe("herd_sim", "controller"), "complex", "--ros-args", "-p", "planner_timeout_s:=8.0"],
+                     tmp_path / "controller.log", env)
         assert lst.spin_until(lambda: lst.node.count_publishers("/herd/planner/field/info") > 0
                               and lst.node.count_publishers("/herd/shepherd/force") > 0, 30)
         # fences-3: the gaps (the map) change with the seed, so episode 2 needs a new field
-        sim = _start(_sim_argv("fences-3", 0, 2, 1500), tmp_path / "simulator.log", env)
+        sim = _start(_sim_argv("fences-3", 0, 2, 1500, "-p", "decision_timeout_s:=10.0", "-p", "controller_loss_s:=20.0"),
+                     tmp_path / "simulator.log", env)
         assert lst.spin_until(lambda: "0" in lst.status and len(lst.forces) >= 20, 60)
         assert lst.status["0"]["planner_source"] == "node"
         os.killpg(planner.pid, signal.SIGKILL)

@@ -110,7 +110,7 @@ class QEnsemble(nn.Module):
         on the same operands as :meth:`forward_members` (convs 3 in one grouped call and the
         linear layers as one batched matmul would round differently). Its Q-values equal
         :meth:`forward_members`' bit for bit (test_network.py checks it on the shipped model's
-        frames); at batch 1 it costs ~0.6x of the members one after another. With ``workers`` > 1
+        frames); at batch 1 it costs ~0.7x of the members one after another. With ``workers`` > 1
         the members after conv 2 are shared out over that many threads (the calling one and
         ``workers - 1`` of a pool; each thread runs its members with one torch thread): at
         batch 1 the members' weights (~32 MB for five, read once per call) are then read by

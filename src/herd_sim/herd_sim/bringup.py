@@ -240,7 +240,7 @@ def run(args) -> int:
             stack.start("planner", [executable("herd_planner", "planner")] + ros_args(planner_parameters(args)))
         if args.viz is not None:  # the live Foxglove view: it only reads, the lockstep never waits for it
             stack.start("viz", [executable("herd_sim", "viz")] + ros_args({"port": args.viz, "address": args.viz_address}))
-        stack.start("controller", argv_ctl)
+        ctl = stack.start("controller", argv_ctl)
         print(f"herd bring-up: {args.controller} on {args.scenario}, {args.episodes} episode(s) from seed {args.seed}, "
               f"{args.mode}, ROS_DOMAIN_ID {domain}, planner {'node' if args.planner else 'in-process'}"
               + (f", recording {args.record}" if args.record else ""), flush=True)
@@ -279,8 +279,12 @@ def run(args) -> int:
         end = time.monotonic() + 2.0
         while time.monotonic() < end and len(finished) < args.episodes:
             rclpy.spin_once(node, timeout_sec=0.05)
-        end = time.monotonic() + 0.5
-        while time.monotonic() < end and any(str(v["episode"]) not in statuses for v in finished):
+        # The controller's status of an episode is latched, but it reaches this node only once
+        # the two have matched, which takes ~2.5 s when a discovery message is lost (Fast DDS,
+        # measured here): a short episode can end before. Wait for it while the controller lives.
+        end = time.monotonic() + 5.0
+        while (time.monotonic() < end and ctl.poll() is None
+               and any(str(v["episode"]) not in statuses for v in finished)):
             rclpy.spin_once(node, timeout_sec=0.05)
         for v in finished:
             merge_controller_status(v, statuses)

@@ -168,8 +168,9 @@ class SimulatorNode(Node):
         self.pub_markers.publish(m.world_markers(world, stamp))
         self.pub_episode.publish(m.episode_status(self.sequence.summary_values(missed_decisions=0)))
         self.command = np.zeros(2)
-        # Wall-clock decision rate of the episode (for its log line): first state out, decisions, last one.
-        self._wall: list = [None, 0, 0.0]
+        # Wall-clock decision rate of the episode (its log line): first decision, decisions, last
+        # one; from the first to the last, as a bag's first to last shepherd/force.
+        self._wall: list = [0.0, 0, 0.0]
         action = self.lockstep.begin_episode() if self.lockstep is not None else None
         self.get_logger().info(f"episode {self.sequence.index + 1}/{self.sequence.episodes}: "
                                f"{self.sequence.kind} seed {self.sequence.seed + self.sequence.index}")
@@ -194,8 +195,6 @@ class SimulatorNode(Node):
     def _send_state(self) -> None:
         """Lockstep: publish a new state that awaits its answer."""
         self.lockstep.state_published(self._publish_state())
-        if self._wall[0] is None:
-            self._wall[0] = time.monotonic()  # the episode's first state: its decision rate starts
 
     def _end_episode(self) -> None:
         # The final state closes the episode's trajectory (its metrics include it), so a bag of
@@ -207,8 +206,8 @@ class SimulatorNode(Node):
         level = 0 if values["status"] == "success" else 1
         self.pub_episode.publish(m.episode_status(values, level=level))
         first, decisions, last = self._wall
-        rate = (f", {decisions} decisions in {last - first:.3f} s wall ({decisions / (last - first):.1f}/s)"
-                if first is not None and decisions and last > first else "")
+        rate = (f", {decisions} decisions, {decisions - 1} in {last - first:.3f} s wall after the first "
+                f"({(decisions - 1) / (last - first):.1f}/s)" if decisions > 1 and last > first else "")
         self.get_logger().info(f"episode {self.sequence.index + 1} ended: {values['status']} after "
                                f"{values['steps']} steps, shepherd path {float(values['shepherd_path_m']):.1f} m{rate}")
         if ls is not None:
@@ -229,8 +228,11 @@ class SimulatorNode(Node):
 
     # -- stepping ----------------------------------------------------------------------
     def _advance(self, force) -> None:
+        now = time.monotonic()
+        if not self._wall[1]:
+            self._wall[0] = now
         self._wall[1] += 1
-        self._wall[2] = time.monotonic()
+        self._wall[2] = now
         if self.sequence.apply(force):
             self._end_episode()
         elif self.lockstep is not None:
