@@ -1,8 +1,28 @@
 """Fixtures shared by every package's tests and the workspace tests (pytest.ini's testpaths)."""
 
+import os
 import textwrap
 
 import pytest
+
+# -- hypothesis profiles for the fuzz tests (test_fuzz_*.py) --------------------------------
+# ``ci`` (the default): few examples per test, so the whole fuzz set stays within seconds, drawn
+# deterministically (derandomize: a CI run never turns red by luck; the regressions found are
+# kept as explicit ``@example``s) and with no example database written; no deadline (a loaded
+# machine's timings are noise). ``HERD_FUZZ=long`` selects ``fuzz``: many more, random examples
+# for a deliberate search (its database is hypothesis's default, ``.hypothesis/``). Registered
+# here so that every package's tests share them; tests that are costly per example take a
+# fraction of the profile's ``max_examples``.
+try:
+    from hypothesis import HealthCheck, settings
+except ImportError:  # pragma: no cover - hypothesis missing: the fuzz tests fail to import
+    pass
+else:
+    settings.register_profile("ci", max_examples=30, deadline=None, derandomize=True, database=None,
+                              suppress_health_check=[HealthCheck.too_slow])
+    settings.register_profile("fuzz", max_examples=1000, deadline=None,
+                              suppress_health_check=[HealthCheck.too_slow])
+    settings.load_profile("fuzz" if os.environ.get("HERD_FUZZ", "") == "long" else "ci")
 
 
 @pytest.fixture(scope="session")

@@ -123,15 +123,23 @@ class Observer:
     """Geodesic distance, sub-goal and local view of B environments (see the module docstring).
 
     planner: the planner parameters (training's ``EnvConfig.planner``, a model's ``meta["planner"]``);
-    sheep_mode: the view's flock representation (:data:`herd_policy.render.SHEEP_MODES`).
+    sheep_mode: the view's flock representation (:data:`herd_policy.render.SHEEP_MODES`);
+    centre: what the frame is centred on: ``shepherd`` (the paper's local view) or ``flock``
+    (the flock centre; the shepherd drawn where it is, the frame then moving with the flock,
+    as the steering-point actions do).
     Cheap to make: the caches are per process, not per observer.
     """
 
-    def __init__(self, planner: PlannerParams, sheep_mode: str = "circle"):
+    CENTRES = ("shepherd", "flock")
+
+    def __init__(self, planner: PlannerParams, sheep_mode: str = "circle", centre: str = "shepherd"):
         if sheep_mode not in SHEEP_MODES:
             raise ValueError(f"sheep_mode must be one of {SHEEP_MODES}, got {sheep_mode!r}")
+        if centre not in self.CENTRES:
+            raise ValueError(f"centre must be one of {self.CENTRES}, got {centre!r}")
         self.params = planner
         self.sheep_mode = sheep_mode
+        self.centre = centre
         self._given: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
     def layer(self, world) -> StaticLayer:
@@ -184,8 +192,9 @@ class Observer:
         """``(B, 84, 84)`` uint8 local views: shepherd ``(B, 2)``, sheep ``(B, N, 2)``, sub-goal
         ``(B, 2)`` px, each in its world (static layer and goal)."""
         goals = np.stack([np.asarray(w.goal, dtype=np.float64) for w in worlds])
+        centre = flock_centre(np.asarray(sheep_pos, dtype=np.float64)) if self.centre == "flock" else None
         return render_batch([self.layer(w) for w in worlds], shepherd_pos, sheep_pos, goals, subgoal,
-                            sheep_mode=self.sheep_mode)
+                            sheep_mode=self.sheep_mode, centre_pos=centre)
 
     def observe(self, worlds: Sequence, shepherd_pos, sheep_pos) -> Observed:
         """Everything at once: the flock centres' geodesic distances and sub-goals, then the views."""

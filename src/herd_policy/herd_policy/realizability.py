@@ -23,6 +23,12 @@ one output per steering-point action) can copy the teacher from what it sees:
    teacher's agreement with the clone on the clone's own states (the teacher runs alongside,
    labelling without acting, as a DAgger labeller would).
 
+4. **DAgger** (``--dagger-rounds R``, before the closed loop): R times, the clone drives
+   ``--dagger-decisions`` decisions on fresh seeds (``--dagger-seed``) while the teacher labels
+   every one; the rows join the training set and the clone trains ``--dagger-epochs`` more passes
+   over all of it. Reported per round: the teacher's agreement on the states the clone reached
+   (before training on them) and the held-out agreement after.
+
 Views (``--view``):
 
 - ``view``: the trainer's default view, unchanged (4 channels).
@@ -32,8 +38,12 @@ Views (``--view``):
   1 px like the goal, at the border when outside), on a blank map (walls' outside kept). The
   rule computes both from the observation (the rule's grouping and the roadmap's
   milestones), so a deployed clone could draw them too; the default view is not changed.
+- ``flock-view``: the same drawing centred on the flock centre instead of the shepherd
+  (``Observer(centre="flock")``): the frame moves with the flock, as the actions' rings do, and
+  the shepherd is drawn where it stands (4 channels).
 
-``--anchor group`` rings the group the rule pushes instead of the whole flock (the teacher
+``--frame subgoal`` measures the actions' angles from the view's sub-goal direction (the
+teacher ``snapped-target-complex-subgoal``). ``--anchor group`` rings the group the rule pushes instead of the whole flock (the teacher
 ``snapped-target-complex-group``); ``--angles`` / ``--radius-offsets`` change the action set
 (the network has one output per action).
 
@@ -57,7 +67,7 @@ from typing import Iterator
 
 import numpy as np
 
-VIEWS = ("view", "view+plan")
+VIEWS = ("view", "view+plan", "flock-view")
 
 
 @dataclass(frozen=True)
@@ -86,9 +96,24 @@ class RealizabilityConfig:
     """Decision period in simulation steps (None: the sim config's, 5)."""
     angles: int = 16
     radius_offsets: tuple = (2.5, 6.0, 12.0, 20.0)
+    frame: str = "world"
+    """The actions' angles: ``world`` or ``subgoal`` (from the view's sub-goal direction;
+    ``herd_policy.steering_actions.SteeringActionParams.frame``)."""
     anchor: str = "flock"
     """The teacher's rings about ``flock`` (all sheep, the circle the view draws) or ``group``
     (the group the rule pushes; ``herd_policy.expert.SnappedTargetRule``)."""
+    teacher_params: tuple = ()
+    """``(name, value)`` pairs for the teacher's rule (``complex-steering``'s ComplexRuleParams),
+    e.g. ``(("stop_turn", False),)``: a teacher without the memory the view does not show."""
+    dagger_rounds: int = 0
+    """DAgger rounds after the first clone: the clone drives, the teacher labels, the rows join
+    the training set and the clone trains on."""
+    dagger_decisions: int = 10_000
+    """Decisions the clone drives per round."""
+    dagger_seed: int = 2_300_000
+    """Round r drives episodes ``dagger_seed + 100_000 (r - 1) + j``."""
+    dagger_epochs: int = 2
+    """Passes over the aggregated rows per round (the clone trains on, not from scratch)."""
 
     def __post_init__(self) -> None:
         if self.anchor not in ("flock", "group"):
@@ -99,7 +124,11 @@ class RealizabilityConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        for name in ("heldout_decisions", "eval_episodes"):
+        for name in ("dagger_decisions", "dagger_epochs"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        for name in ("heldout_decisions", "eval_episodes", "dagger_rounds"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
@@ -112,7 +141,7 @@ class RealizabilityConfig:
     def actions(self):
         from herd_policy.steering_actions import SteeringActionParams
 
-        return SteeringActionParams(angles=self.angles, radius_offsets=tuple(self.radius_offsets))
+        return SteeringActionParams(angles=self.angles, radius_offsets=tuple(self.radius_offsets), frame=self.frame)
 
     @property
     def in_channels(self) -> int:
@@ -135,7 +164,7 @@ class Views:
 
         env = EnvConfig()
         self.view = view
-        self.observer = Observer(env.planner, env.sheep_mode)
+        self.observer = Observer(env.planner, env.sheep_mode, centre="flock" if view == "flock-view" else "shepherd")
         self.depth = env.frame_stack
         self._blank: dict[tuple, object] = {}
 
@@ -170,6 +199,20 @@ class Rollout:
     view_angle: np.ndarray  # (T,) angle index opposite the view's sub-goal, seen from the flock centre
     results: list = field(default_factory=list)  # finished episodes: dicts
     decisions: int = 0
+
+    def joined(self, other: "Rollout") -> "Rollout":
+        """This rollout's rows followed by ``other``'s (its stacks re-indexed, its episodes
+        numbered after this one's)."""
+        base = len(self.frames)
+        first = int(self.episode.max()) + 1 if len(self.episode) else 0
+        extra = None if self.extra is None else np.concatenate([self.extra, other.extra])
+        return Rollout(frames=np.concatenate([self.frames, other.frames]), extra=extra,
+                       stack=np.concatenate([self.stack, other.stack + base]),
+                       label=np.concatenate([self.label, other.label]),
+                       action=np.concatenate([self.action, other.action]),
+                       episode=np.concatenate([self.episode, other.episode + first]),
+                       view_angle=np.concatenate([self.view_angle, other.view_angle]),
+                       results=self.results + other.results, decisions=self.decisions + other.decisions)
 
     def inputs(self, rows: np.ndarray) -> np.ndarray:
         """Network inputs ``(len(rows), C, 84, 84)`` uint8 of decisions ``rows``."""
@@ -208,7 +251,7 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
     first = [spec for _, spec in zip(range(n_envs), source)]
     sim = HerdSim(first, cfg)
     b = len(first)
-    teachers = [SnappedTargetRule(actions=actions, anchor=rc.anchor) for _ in range(b)]
+    teachers = [SnappedTargetRule(actions=actions, anchor=rc.anchor, **dict(rc.teacher_params)) for _ in range(b)]
     for t, spec in zip(teachers, first):
         t.reset(spec.scene.world, cfg, spec.seed)
     uid = list(range(b))
@@ -230,8 +273,10 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
         worlds = [sim.episodes[i].scene.world for i in running]
         s = sim.state
         obs = [observe(sim, int(i)) for i in running]
-        labels = np.array([teachers[i].rule_action(o) for i, o in zip(running, obs)], dtype=np.int64)
         frames, subgoal = views.frames(worlds, s.shepherd_pos[running], s.sheep_pos[running])
+        # the sub-goal frame's reference is the sub-goal this view draws
+        ref = subgoal if actions.frame == "subgoal" else [None] * running.size
+        labels = np.array([teachers[i].rule_action(o, r) for i, o, r in zip(running, obs, ref)], dtype=np.int64)
         extra = None
         if rc.view == "view+plan":
             extra = np.stack([views.plan_frame(w, s.shepherd_pos[i], s.sheep_pos[i][teachers[i].rule.group.members],
@@ -251,11 +296,12 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
             with torch.inference_mode():
                 chosen = net(torch.from_numpy(live_stack[running])).argmax(dim=1).numpy().astype(np.int64)
         for k, i in enumerate(running):
-            force[i] = teachers[i].track(obs[k], int(chosen[k]))
+            force[i] = teachers[i].track(obs[k], int(chosen[k]), ref[k])
         if record:
             centre = flock_centre(s.sheep_pos[running])
             behind = centre - (subgoal - centre)  # the point opposite the sub-goal
-            view_angle = nearest_action(behind, s.sheep_pos[running], actions) % actions.angles
+            view_angle = nearest_action(behind, s.sheep_pos[running], actions,
+                                        subgoal if actions.frame == "subgoal" else None) % actions.angles
             base = total
             for k, i in enumerate(running):
                 row = base + k
@@ -351,23 +397,27 @@ def predict(net, data: Rollout, rows: np.ndarray, batch: int = 256) -> np.ndarra
     return np.concatenate(out) if out else np.zeros(0, np.int64)
 
 
-def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=print):
-    """The network trained on ``train``'s labels; returns (net, curve rows)."""
+def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=print, net=None,
+                epochs: int | None = None, round_: int = 0):
+    """The network trained on ``train``'s labels (``net`` given: trained on from its weights,
+    for ``epochs`` passes); returns (net, curve rows)."""
     import torch
     from torch.nn import functional as F
 
     from herd_policy.network import QNetwork
 
-    torch.manual_seed(rc.seed)
-    rng = np.random.default_rng(rc.seed)
-    net = QNetwork(n_actions=rc.actions().n_actions, in_channels=rc.in_channels)
+    torch.manual_seed(rc.seed + round_)
+    rng = np.random.default_rng(rc.seed + round_)
+    if net is None:
+        net = QNetwork(n_actions=rc.actions().n_actions, in_channels=rc.in_channels)
     opt = torch.optim.Adam(net.parameters(), lr=rc.lr)
+    epochs = rc.epochs if epochs is None else epochs
     n = len(train.label)
     probe = rng.choice(n, size=min(n, 5_000), replace=False)
     held = np.arange(len(heldout.label))
     curve = []
     t0 = time.perf_counter()
-    for epoch in range(1, rc.epochs + 1):
+    for epoch in range(1, epochs + 1):
         net.train()
         perm = rng.permutation(n)
         losses = []
@@ -380,14 +430,15 @@ def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=p
             opt.step()
             losses.append(loss.item())
         net.eval()
-        row = dict(epoch=epoch, updates=epoch * int(np.ceil(n / rc.batch)), loss=float(np.mean(losses)),
+        row = dict(round=round_, rows=n, epoch=epoch, updates=epoch * int(np.ceil(n / rc.batch)),
+                   loss=float(np.mean(losses)),
                    wall_s=time.perf_counter() - t0,
                    **{f"train_{k}": v for k, v in agreement(predict(net, train, probe), train.label[probe], rc).items()
                       if k != "rows"},
                    **{f"heldout_{k}": v for k, v in agreement(predict(net, heldout, held), heldout.label, rc).items()
                       if k != "rows"})
         curve.append(row)
-        log(f"  epoch {epoch}: loss {row['loss']:.3f}, train exact {row.get('train_exact', 0):.3f}, held-out exact "
+        log(f"  round {round_} epoch {epoch}: loss {row['loss']:.3f}, train exact {row.get('train_exact', 0):.3f}, held-out exact "
             f"{row.get('heldout_exact', float('nan')):.3f} / neighbour {row.get('heldout_neighbour', float('nan')):.3f}, "
             f"{row['wall_s']:.0f} s")
     return net, curve
@@ -428,9 +479,27 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
     log(f"teacher label changes: {summary['teacher']['label_changes']}")
     log(f"train: {len(train.label):,} rows, {rc.epochs} epochs of batch {rc.batch}, lr {rc.lr}")
     net, curve = train_clone(train, heldout, rc, log)
+    rounds = []
+    for r in range(1, rc.dagger_rounds + 1):
+        seed = rc.dagger_seed + 100_000 * (r - 1)
+        log(f"dagger round {r}: the clone drives {rc.dagger_decisions:,} decisions (seeds {seed}..), the teacher labels")
+        t1 = time.perf_counter()
+        new = run(episode_stream(rc.scenarios, seed, cfg), cfg, rc, rc.envs, net=net, decisions=rc.dagger_decisions,
+                  log=log)
+        rounds.append(dict(round=r, seed=seed, decisions=new.decisions, collect_s=time.perf_counter() - t1,
+                           on_policy_agreement=agreement(new.action, new.label, rc),
+                           finished_episodes=outcome(new.results, rc.scenarios)))
+        log(f"  on the clone's states: {rounds[-1]['on_policy_agreement']}")
+        train = train.joined(new)
+        del new
+        net, more = train_clone(train, heldout, rc, log, net=net, epochs=rc.dagger_epochs, round_=r)
+        curve += more
+        rounds[-1]["heldout"] = more[-1] if more else {}
+    summary["dagger"] = rounds
     summary["curve"] = curve
     summary["heldout"] = curve[-1] if curve else {}
-    summary["train_s"] = curve[-1]["wall_s"] if curve else 0.0
+    summary["train_s"] = float(sum(row["wall_s"] for row in curve if row["epoch"] == max(
+        c["epoch"] for c in curve if c["round"] == row["round"])))
     del train  # the frames: hundreds of MB at the default size
     if rc.eval_episodes:
         from herd_sim.episode import make_episode
@@ -478,6 +547,11 @@ def format_summary(s: dict) -> str:
     g = s["teacher"].get("view_geometry_angle") or {}
     if "same_angle" in g:
         lines.append(f"| angle opposite the view's sub-goal = teacher's angle | {g['same_angle']:.3f} |")
+    for d in s.get("dagger", []):
+        a, h = d["on_policy_agreement"], d.get("heldout", {})
+        lines.append(f"| dagger round {d['round']}: teacher agreement on the clone's states before it, exact / neighbour; "
+                     f"then held-out exact | {a.get('exact', float('nan')):.3f} / {a.get('neighbour', float('nan')):.3f}; "
+                     f"{h.get('heldout_exact', float('nan')):.3f} |")
     cl = s.get("closed_loop")
     if cl:
         for sc in rc["scenarios"]:
@@ -497,15 +571,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--view", default=d.view, choices=VIEWS)
     p.add_argument("--scenario", default=",".join(d.scenarios), help="scenario kinds, comma separated")
     for name in ("train_decisions", "heldout_decisions", "train_seed", "heldout_seed", "eval_seed", "eval_episodes",
-                 "envs", "epochs", "batch", "seed", "max_steps", "angles"):
+                 "envs", "epochs", "batch", "seed", "max_steps", "angles", "dagger_rounds", "dagger_decisions",
+                 "dagger_seed", "dagger_epochs"):
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--fear", type=float, default=d.fear)
     p.add_argument("--frame-skip", type=int, default=None, help="decision period in steps (default: the sim config's)")
     p.add_argument("--radius-offsets", default=",".join(str(o) for o in d.radius_offsets),
                    help="px beyond the flock radius, comma separated")
+    p.add_argument("--frame", default=d.frame, choices=("world", "subgoal"),
+                   help="the actions' angles: world-fixed, or from the view's sub-goal direction")
     p.add_argument("--anchor", default=d.anchor, choices=("flock", "group"),
                    help="the teacher's rings about the whole flock or the group the rule pushes")
+    p.add_argument("--teacher-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="a parameter of the teacher's rule (YAML value), e.g. stop_turn=false; repeatable")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     return p
 
@@ -516,13 +595,27 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(max(1, args.threads))
     try:
+        import yaml
+
+        teacher_params = []
+        for item in args.teacher_param:
+            name, sep, value = item.partition("=")
+            if not sep or not name.strip():
+                raise ValueError(f"--teacher-param takes NAME=VALUE, got {item!r}")
+            teacher_params.append((name.strip(), yaml.safe_load(value)))
         rc = RealizabilityConfig(
             view=args.view, scenarios=tuple(s.strip() for s in args.scenario.split(",") if s.strip()),
             train_decisions=args.train_decisions, heldout_decisions=args.heldout_decisions,
             train_seed=args.train_seed, heldout_seed=args.heldout_seed, eval_seed=args.eval_seed,
             eval_episodes=args.eval_episodes, envs=args.envs, epochs=args.epochs, batch=args.batch, lr=args.lr,
             seed=args.seed, max_steps=args.max_steps, fear=args.fear, frame_skip=args.frame_skip, angles=args.angles,
-            radius_offsets=tuple(float(o) for o in args.radius_offsets.split(",") if o.strip()), anchor=args.anchor)
+            radius_offsets=tuple(float(o) for o in args.radius_offsets.split(",") if o.strip()), anchor=args.anchor,
+            frame=args.frame,
+            dagger_rounds=args.dagger_rounds, dagger_decisions=args.dagger_decisions, dagger_seed=args.dagger_seed,
+            dagger_epochs=args.dagger_epochs, teacher_params=tuple(teacher_params))
+        from herd_sim.controllers import make_controller
+
+        make_controller("complex-steering", **dict(rc.teacher_params))  # refuses an unknown or bad parameter
         from herd_sim.scenarios import SCENARIOS
 
         for sc in rc.scenarios:

@@ -74,6 +74,7 @@ SHEEP_MODES = ("circle", "pixels")
 
 _SHIFT = 8  # cv2 fixed-point bits for sub-pixel circle centres and radii
 _ONE = 1 << _SHIFT
+_CV_LIMIT = float(2**31 - 1) / _ONE / 2  # frame px: larger circle centres or radii overflow cv2's ints
 _SQUARE = np.array([(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)])  # (9, 2) row/col offsets
 
 
@@ -156,7 +157,7 @@ def _mark_pixels(uv: np.ndarray, start_uv: np.ndarray, px: np.ndarray) -> np.nda
 
 def render_batch(layers: StaticLayer | Sequence[StaticLayer], shepherd_pos, sheep_pos, goal,
                  subgoal=None, sheep_mode: str = "circle", min_circle_radius: float = 1.0,
-                 out: np.ndarray | None = None) -> np.ndarray:
+                 out: np.ndarray | None = None, centre_pos=None) -> np.ndarray:
     """Render B local views.
 
     Args:
@@ -169,6 +170,10 @@ def render_batch(layers: StaticLayer | Sequence[StaticLayer], shepherd_pos, shee
         sheep_mode: one of :data:`SHEEP_MODES` (see the module docstring).
         min_circle_radius: px, the smallest circle radius drawn.
         out: optional ``(B, 84, 84)`` uint8 array to fill.
+        centre_pos: ``(B, 2)`` px or None: the point the frame is centred on (its cell at pixel
+            (42, 42), in place of the shepherd's; e.g. the flock centre). The shepherd is then a
+            3 x 3 square at its own pixel, or a border mark as other points are; the border
+            crossings are of segments from this point. None: the shepherd-centred view.
 
     Returns:
         ``(B, 84, 84)`` uint8 frames, row 0 = top.
@@ -192,7 +197,12 @@ def render_batch(layers: StaticLayer | Sequence[StaticLayer], shepherd_pos, shee
     elif out.shape != (b, FRAME, FRAME) or out.dtype != np.uint8:
         raise ValueError(f"out must be a ({b}, {FRAME}, {FRAME}) uint8 array, got {out.shape} {out.dtype}")
 
-    cells = np.floor(shepherd).astype(np.int64)  # (B, 2) shepherd cell (ix, iy)
+    centre_of_frame = shepherd if centre_pos is None else _as_batch(centre_pos, (2,), "centre_pos")
+    if centre_of_frame.shape[0] != b:
+        raise ValueError(f"centre_pos must have shape ({b}, 2), got {centre_of_frame.shape}")
+    # (B, 2) the centre's cell (ix, iy); clipped first so that a far-away centre clamps to the
+    # nearest inside cell (an int64 cast of a float beyond 2**63 would wrap to the far side).
+    cells = np.floor(np.clip(centre_of_frame, -1e18, 1e18)).astype(np.int64)
     for k, layer in enumerate(layers):
         cx = min(max(int(cells[k, 0]), 0), layer.width_cells - 1)
         cy = min(max(int(cells[k, 1]), 0), layer.height_cells - 1)
@@ -211,7 +221,7 @@ def render_batch(layers: StaticLayer | Sequence[StaticLayer], shepherd_pos, shee
         row = iy.reshape(shape) + HALF - np.floor(p[..., 1])
         return np.stack([row, col], axis=-1).astype(np.int64)
 
-    start_uv = to_uv(shepherd)  # (B, 2)
+    start_uv = to_uv(centre_of_frame)  # (B, 2): where the border marks' segments start
     env = np.arange(b)
 
     # -- sheep ---------------------------------------------------------------------------
@@ -230,8 +240,11 @@ def render_batch(layers: StaticLayer | Sequence[StaticLayer], shepherd_pos, shee
         d_far = np.linalg.norm(c_uv - far, axis=1)
         visible = (d_near <= radius) & (d_far >= radius)
         for k in np.flatnonzero(visible):
-            cv2.circle(out[k], (int(round(c_uv[k, 0] * _ONE)), int(round(c_uv[k, 1] * _ONE))),
-                       int(round(radius[k] * _ONE)), SHEEP, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
+            if max(abs(c_uv[k, 0]), abs(c_uv[k, 1]), radius[k]) < _CV_LIMIT:
+                cv2.circle(out[k], (int(round(c_uv[k, 0] * _ONE)), int(round(c_uv[k, 1] * _ONE))),
+                           int(round(radius[k] * _ONE)), SHEEP, thickness=1, lineType=cv2.LINE_8, shift=_SHIFT)
+            else:
+                _draw_ring(out[k], c_uv[k], radius[k], SHEEP)
         hidden = np.flatnonzero(~visible)
         if hidden.size:
             marks = _mark_pixels(c_uv[hidden], start_uv[hidden], to_px(centre)[hidden])  # (M, 2)
@@ -253,8 +266,22 @@ def render_batch(layers: StaticLayer | Sequence[StaticLayer], shepherd_pos, shee
         out[env[ok], rc[ok, k, 0], rc[ok, k, 1]] = value
 
     # -- shepherd --------------------------------------------------------------------------
-    out[:, HALF - 1:HALF + 2, HALF - 1:HALF + 2] = SHEPHERD
+    if centre_pos is None:
+        out[:, HALF - 1:HALF + 2, HALF - 1:HALF + 2] = SHEPHERD
+    else:
+        marks = _mark_pixels(to_uv(shepherd), start_uv, to_px(shepherd))  # (B, 2)
+        _draw_squares(out, env[:, None], marks[:, None, :], SHEPHERD)
     return out
+
+
+def _draw_ring(frame: np.ndarray, centre_uv: np.ndarray, radius: float, value: int) -> None:
+    """A ring too large for cv2's fixed-point ints (a flock spread over millions of px): the pixels
+    whose centres are within half a px of it, and at least the one nearest to it."""
+    v, u = np.mgrid[0:FRAME, 0:FRAME].astype(np.float64)
+    off = np.abs(np.hypot(u - centre_uv[0], v - centre_uv[1]) - radius)
+    ring = off <= 0.5
+    ring.ravel()[np.argmin(off)] = True
+    frame[ring] = value
 
 
 def _draw_squares(out: np.ndarray, env: np.ndarray, rc: np.ndarray, value: int) -> None:

@@ -14,7 +14,7 @@ TINY = ["--train-decisions", "96", "--heldout-decisions", "32", "--epochs", "1",
         "--eval-episodes", "1", "--max-steps", "60", "--envs", "2"]
 
 
-@pytest.mark.parametrize("view", ["view", "view+plan"])
+@pytest.mark.parametrize("view", ["view", "view+plan", "flock-view"])
 def test_tiny_measurement_runs_end_to_end(tmp_path, view, capsys):
     out = tmp_path / view
     assert main(TINY + ["--view", view, "--out", str(out)]) == 0
@@ -82,3 +82,61 @@ def test_bad_arguments_are_refused(capsys):
     assert main(["--view", "view", "--scenario", "moon"]) == 2
     assert main(["--radius-offsets", "3,2"]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_dagger_rounds_add_the_clones_states_with_the_teachers_labels(tmp_path):
+    out = tmp_path / "dagger"
+    assert main(TINY + ["--dagger-rounds", "2", "--dagger-decisions", "40", "--dagger-epochs", "1",
+                        "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert [d["round"] for d in s["dagger"]] == [1, 2]
+    assert [d["seed"] for d in s["dagger"]] == [2_300_000, 2_400_000]
+    for d in s["dagger"]:
+        assert d["decisions"] >= 40 and d["on_policy_agreement"]["rows"] == d["decisions"]
+    rows = [(c["round"], c["rows"]) for c in s["curve"]]
+    # each round trains on the rows before it plus the rows the clone drove in it
+    assert rows[0] == (0, 96) and rows[1] == (1, 96 + s["dagger"][0]["decisions"])
+    assert rows[2] == (2, rows[1][1] + s["dagger"][1]["decisions"])
+    assert "dagger round 2" in (out / "summary.md").read_text()
+
+
+def test_joined_rollouts_keep_each_rows_stack():
+    rc = RealizabilityConfig(max_steps=40)
+    cfg = rc.sim_config()
+    a = run(episode_stream(rc.scenarios, 7, cfg), cfg, rc, 2, decisions=12, log=lambda m: None)
+    b = run(episode_stream(rc.scenarios, 9, cfg), cfg, rc, 2, decisions=10, log=lambda m: None)
+    j = a.joined(b)
+    assert len(j.label) == len(a.label) + len(b.label) and j.decisions == a.decisions + b.decisions
+    np.testing.assert_array_equal(j.inputs(np.arange(len(a.label))), a.inputs(np.arange(len(a.label))))
+    np.testing.assert_array_equal(j.inputs(len(a.label) + np.arange(len(b.label))), b.inputs(np.arange(len(b.label))))
+    assert set(j.episode[:len(a.label)]).isdisjoint(j.episode[len(a.label):])
+
+
+def test_bad_dagger_settings_are_refused():
+    with pytest.raises(ValueError, match="dagger_rounds"):
+        RealizabilityConfig(dagger_rounds=-1)
+    with pytest.raises(ValueError, match="dagger_decisions"):
+        RealizabilityConfig(dagger_decisions=0)
+
+
+def test_the_subgoal_frame_runs_end_to_end(tmp_path):
+    out = tmp_path / "subgoal"
+    assert main(TINY + ["--frame", "subgoal", "--eval-episodes", "0", "--out", str(out)]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["config"]["frame"] == "subgoal"
+    import torch
+
+    assert torch.load(out / "clone.pt", weights_only=False)["actions"]["frame"] == "subgoal"
+
+
+def test_teacher_parameters_reach_the_rule_and_bad_ones_are_refused(tmp_path, capsys):
+    rc = RealizabilityConfig(max_steps=40, teacher_params=(("stop_turn", False),))
+    cfg = rc.sim_config()
+    r = run(episode_stream(rc.scenarios, 7, cfg), cfg, rc, 2, decisions=10, log=lambda m: None)
+    assert len(r.label) == 10
+    out = tmp_path / "no_stop_turn"
+    assert main(TINY + ["--teacher-param", "stop_turn=false", "--eval-episodes", "0", "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["config"]["teacher_params"] == [["stop_turn", False]]
+    assert main(["--teacher-param", "stop_tun=false"]) == 2
+    assert main(["--teacher-param", "stop_turn"]) == 2
+    assert "stop_tun" in capsys.readouterr().err

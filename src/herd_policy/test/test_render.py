@@ -32,6 +32,30 @@ def test_shepherd_square_at_centre(open_layer):
     assert values(f)[SHEPHERD] == 9
 
 
+def test_a_frame_centred_on_the_shepherd_is_the_default_view():
+    rng = np.random.default_rng(4)
+    layer = StaticLayer.from_world(BOX)
+    shepherd = rng.uniform(10, 240, size=(6, 2))
+    sheep = rng.uniform(10, 240, size=(6, 1, 2)) + rng.normal(0, 5, size=(6, 3, 2))
+    goal, sub = np.tile(BOX.goal, (6, 1)), rng.uniform(0, 250, size=(6, 2))
+    np.testing.assert_array_equal(render_batch(layer, shepherd, sheep, goal, sub, centre_pos=shepherd),
+                                  render_batch(layer, shepherd, sheep, goal, sub))
+
+
+def test_a_flock_centred_frame_draws_the_shepherd_where_it_stands(open_layer):
+    sheep = np.array([[120.5, 90.5], [110.5, 90.5]])  # centre (115.5, 90.5): pixel (42, 42), radius 5
+    centre = sheep.mean(axis=0)
+    near = np.array([125.5, 100.5])  # 10 px right, 10 px up of the centre: pixel (32, 52)
+    f = render_batch(open_layer, near[None], sheep[None], OPEN.goal[None], centre_pos=centre[None])[0]
+    assert np.all(f[31:34, 51:54] == SHEPHERD) and values(f)[SHEPHERD] == 9
+    assert f[42, 37] == SHEEP and f[42, 47] == SHEEP  # the flock circle about the frame's centre
+    far = np.array([115.5, 200.5])  # 110 px above the centre: a mark on the top border, centre column
+    g = render_batch(open_layer, far[None], sheep[None], OPEN.goal[None], centre_pos=centre[None])[0]
+    assert np.all(g[0:2, 41:44] == SHEPHERD) and SHEPHERD not in g[2:]
+    with pytest.raises(ValueError, match="centre_pos"):
+        render_batch(open_layer, near[None], sheep[None], OPEN.goal[None], centre_pos=np.zeros((2, 2)))
+
+
 @pytest.mark.parametrize("goal, pixel", [
     ((200.5, 100.5), (42, 83)),  # far right: right border, shepherd's row
     ((100.5, 200.5), (0, 42)),  # far up: top row (row 0 = highest y)

@@ -26,12 +26,22 @@ from herd_sim.config_io import dataclass_from_mapping, load_yaml_config
 
 def _check(name: str, value: float, low: float | None = None, high: float | None = None,
            low_open: bool = False) -> None:
+    """A finite number in the range; the error names the key, the value and the range."""
+    bounds = ([f"{'>' if low_open else '>='} {low}"] if low is not None else []) + \
+        ([f"<= {high}"] if high is not None else [])
+    allowed = "a finite number" + (" " + " and ".join(bounds) if bounds else "")
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    if low is not None and (value < low or (low_open and value == low)):
-        raise ValueError(f"{name} = {value} is out of range: must be {'>' if low_open else '>='} {low}")
-    if high is not None and value > high:
-        raise ValueError(f"{name} = {value} is out of range: must be <= {high}")
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    if (low is not None and (value < low or (low_open and value == low))) or (high is not None and value > high):
+        raise ValueError(f"{name} = {value!r} is out of range: must be {allowed}")
+
+
+def _check_int(name: str, value: int, low: int, high: int | None = None) -> None:
+    """An integer (not a bool) in ``low..high``; the error names the key, the value and the range."""
+    allowed = f"an integer in {low}..{high}" if high is not None else f"an integer >= {low}"
+    if (isinstance(value, bool) or not isinstance(value, int) or value < low
+            or (high is not None and value > high)):
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -167,13 +177,11 @@ class EpisodeParams:
     paper's rule); a step back within both limits restarts the count."""
 
     def __post_init__(self) -> None:
-        if (isinstance(self.violation_patience, bool) or not isinstance(self.violation_patience, int)
-                or self.violation_patience < 0):
-            raise ValueError(f"episode.violation_patience must be an integer >= 0, got {self.violation_patience!r}")
-        if not isinstance(self.max_steps, int) or self.max_steps < 1:
-            raise ValueError(f"episode.max_steps must be a positive integer, got {self.max_steps!r}")
-        if not isinstance(self.frame_skip, int) or not 1 <= self.frame_skip <= 100:
-            raise ValueError(f"episode.frame_skip must be an integer in 1..100, got {self.frame_skip!r}")
+        _check_int("episode.violation_patience", self.violation_patience, 0)
+        _check_int("episode.max_steps", self.max_steps, 1)
+        _check_int("episode.frame_skip", self.frame_skip, 1, 100)
+        if not isinstance(self.violations, bool):  # a quoted "false" must not switch them on
+            raise ValueError(f"episode.violations must be true or false, got {self.violations!r}")
         for name in ("flock_radius_penalty", "flock_radius_limit", "shepherd_distance_penalty",
                      "shepherd_distance_limit"):
             _check(f"episode.{name}", getattr(self, name), 0.0, low_open=True)
@@ -197,8 +205,7 @@ class SimConfig:
     n_sheep: int = 3
 
     def __post_init__(self) -> None:
-        if not isinstance(self.n_sheep, int) or isinstance(self.n_sheep, bool) or not 1 <= self.n_sheep <= 500:
-            raise ValueError(f"n_sheep must be an integer in 1..500, got {self.n_sheep!r}")
+        _check_int("n_sheep", self.n_sheep, 1, 500)
 
     def replace(self, **sections: Any) -> "SimConfig":
         """Copy with some fields of sections replaced, e.g. ``cfg.replace(sheep={'fear': 5})``."""
@@ -214,6 +221,8 @@ class SimConfig:
 
 def config_from_dict(data: dict | None) -> SimConfig:
     """Build a validated SimConfig from a plain mapping (as read from YAML)."""
+    if data is not None and not isinstance(data, dict):
+        raise ValueError(f"a sim config must be a mapping of sections, got {type(data).__name__}")
     data = dict(data or {})
     allowed = {f.name for f in dataclasses.fields(SimConfig)}
     unknown = set(data) - allowed
@@ -226,7 +235,10 @@ def config_from_dict(data: dict | None) -> SimConfig:
     for key, value in rand.items():
         if key not in {f.name for f in dataclasses.fields(BehaviorRandomization)}:
             raise ValueError(f"unknown key in randomization: {key!r}")
-        ranges[key] = None if value is None else dataclass_from_mapping(Range, value, f"randomization.{key}")
+        try:
+            ranges[key] = None if value is None else dataclass_from_mapping(Range, value, f"randomization.{key}")
+        except (TypeError, ValueError) as err:  # Range's own messages say only "range"
+            raise ValueError(f"randomization.{key}: {err}") from None
     return SimConfig(
         world=dataclass_from_mapping(WorldParams, data.get("world"), "world"),
         sheep=dataclass_from_mapping(SheepParams, data.get("sheep"), "sheep"),

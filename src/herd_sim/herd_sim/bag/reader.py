@@ -307,7 +307,14 @@ def iter_messages(path: str | os.PathLike, topics: Iterable[str] | None = None, 
     for raw in iter_raw(index.path, topics, start_ns=start_ns, end_ns=end_ns):
         dec = decoders.get(raw.topic)
         if dec is None:
-            dec = decoders[raw.topic] = _make_decoder(by_topic[raw.topic], decode)
+            info = by_topic[raw.topic]
+            try:
+                dec = decoders[raw.topic] = _make_decoder(info, decode)
+            except BagError as err:
+                raise type(err)(f"bag {str(index.path)!r}: {err}") from None
+            except Exception as err:  # the schema parser raises assorted types on a damaged schema
+                raise BagCorruptError(f"bag {str(index.path)!r}: the schema of {raw.topic!r} "
+                                      f"({info.type}) does not parse: {type(err).__name__}: {err}") from None
         try:
             msg = dec(raw.data)
         except Exception as err:  # the decoders raise assorted types on bad bytes

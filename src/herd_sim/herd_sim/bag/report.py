@@ -41,7 +41,7 @@ import numpy as np
 
 from herd_sim.params import WorldParams
 
-from .errors import BagError, BagTruncatedError
+from .errors import BagCorruptError, BagError, BagTruncatedError
 from .reader import iter_messages, open_bag, resolve_bag_path, salvage
 
 #: Summary path lengths are printed with 6 decimals (m); this is what "agrees" tolerates.
@@ -227,30 +227,41 @@ def _read(path: Path, namespace: str) -> _Contents:
     wanted = [sheep_topic, dog_topic, t["goal"], t["map"], t["episode"]]
     c = _Contents()
     for topic, msg, log_ns, pub_ns in iter_messages(path, wanted, decode="dynamic"):
-        pub_ns = pub_ns or log_ns
-        if topic == sheep_topic or topic == dog_topic:
-            stamp = _stamp_ns(msg.header)
-            if topic == sheep_topic:
-                xy = (np.array([[p.position.x, p.position.y] for p in msg.poses], dtype=np.float64)
-                      .reshape(-1, 2) if topic == t["sheep"] else _cloud_xy(msg))
-                store = c.sheep
-            else:
-                pose = msg.pose.pose if topic == t["shepherd/odom"] else msg.pose
-                xy = np.array([pose.position.x, pose.position.y], dtype=np.float64)
-                store = c.shepherd
-            if stamp in store:
-                c.duplicates += 1
-                continue  # a re-sent state (same stamp, same content): the first copy counts
-            store[stamp] = xy
-            c.state_publish_ns[stamp] = min(pub_ns, c.state_publish_ns.get(stamp, pub_ns))
-        elif topic == t["goal"]:
-            c.goals.append((_stamp_ns(msg.header), np.array([msg.point.x, msg.point.y]), pub_ns))
-        elif topic == t["map"]:
-            c.maps.append((_stamp_ns(msg.header), msg))
-        else:
-            values = {kv.key: parse_value(kv.value) for kv in msg.values}
-            c.statuses.append(_Status(values, pub_ns))
+        try:
+            _take(c, t, sheep_topic, dog_topic, topic, msg, log_ns, pub_ns)
+        except (ValueError, TypeError, AttributeError, IndexError, KeyError) as err:
+            # a record of another type or layout than the herd topic's (e.g. a wrong schema)
+            raise BagCorruptError(f"bag {str(path)!r}: message on {topic!r} at {log_ns} is not a herd "
+                                  f"{index.topics[topic].type}: {type(err).__name__}: {err}") from None
     return c
+
+
+def _take(c: _Contents, t: dict, sheep_topic: str, dog_topic: str, topic: str, msg, log_ns: int,
+          pub_ns: int) -> None:
+    """Add one decoded message of a herd topic to the contents."""
+    pub_ns = pub_ns or log_ns
+    if topic == sheep_topic or topic == dog_topic:
+        stamp = _stamp_ns(msg.header)
+        if topic == sheep_topic:
+            xy = (np.array([[p.position.x, p.position.y] for p in msg.poses], dtype=np.float64)
+                  .reshape(-1, 2) if topic == t["sheep"] else _cloud_xy(msg))
+            store = c.sheep
+        else:
+            pose = msg.pose.pose if topic == t["shepherd/odom"] else msg.pose
+            xy = np.array([pose.position.x, pose.position.y], dtype=np.float64)
+            store = c.shepherd
+        if stamp in store:
+            c.duplicates += 1
+            return  # a re-sent state (same stamp, same content): the first copy counts
+        store[stamp] = xy
+        c.state_publish_ns[stamp] = min(pub_ns, c.state_publish_ns.get(stamp, pub_ns))
+    elif topic == t["goal"]:
+        c.goals.append((_stamp_ns(msg.header), np.array([msg.point.x, msg.point.y]), pub_ns))
+    elif topic == t["map"]:
+        c.maps.append((_stamp_ns(msg.header), msg))
+    else:
+        values = {kv.key: parse_value(kv.value) for kv in msg.values}
+        c.statuses.append(_Status(values, pub_ns))
 
 
 def _records(statuses: list[_Status]) -> tuple[list[_Record], dict | None]:
