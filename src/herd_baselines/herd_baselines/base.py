@@ -227,7 +227,7 @@ class RuleController:
         if sheep.shape[0] == 0:
             log.warning("%s: observation without sheep; zero force", self.name)
             return None
-        if not (np.all(np.isfinite(sheep)) and np.all(np.isfinite(shepherd)) and np.all(np.isfinite(goal))):
+        if not (np.isfinite(sheep).all() and np.isfinite(shepherd).all() and np.isfinite(goal).all()):
             log.warning("%s: non-finite position in observation (step %s); zero force", self.name, obs.step)
             return None
         vel = self._finite_or_zero(obs.sheep_vel, sheep.shape, "sheep_vel")
@@ -241,7 +241,7 @@ class RuleController:
         except (TypeError, ValueError):
             log.warning("%s: %s has the wrong shape; using zeros", self.name, what)
             return np.zeros(shape)
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             log.warning("%s: non-finite %s; using zeros", self.name, what)
             return np.where(np.isfinite(arr), arr, 0.0)
         return arr

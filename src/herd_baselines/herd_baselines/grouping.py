@@ -35,13 +35,19 @@ def connected_groups(positions: np.ndarray, link_radius: float,
         return []
     diff = pos[:, None, :] - pos[None, :, :]
     linked = np.sum(diff * diff, axis=-1) < link_radius * link_radius
+    # On Python lists from here: N is a handful of sheep, and numpy calls per pair or per node
+    # cost more than the work. The pairs and the visiting order are those of the matrix rows.
+    rows = linked.tolist()
     if visible is not None and n > 1:
-        ii, jj = np.nonzero(np.triu(linked, 1))
-        if ii.size:
+        pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if rows[i][j]]
+        if pairs:
+            ii, jj = np.array(pairs, dtype=np.int64).T
             seen = np.asarray(visible(pos[ii], pos[jj]), dtype=bool)
-            linked[ii[~seen], jj[~seen]] = False
-            linked[jj[~seen], ii[~seen]] = False
-    label = np.full(n, -1, dtype=np.int64)
+            for (i, j), ok in zip(pairs, seen.tolist()):
+                if not ok:
+                    rows[i][j] = rows[j][i] = False
+    adjacency = [[j for j, near in enumerate(row) if near] for row in rows]
+    label = [-1] * n
     groups = []
     for seed in range(n):
         if label[seed] >= 0:
@@ -51,10 +57,10 @@ def connected_groups(positions: np.ndarray, link_radius: float,
         members = [seed]
         while stack:
             i = stack.pop()
-            for j in np.flatnonzero(linked[i] & (label < 0)):
+            for j in [j for j in adjacency[i] if label[j] < 0]:
                 label[j] = len(groups)
-                stack.append(int(j))
-                members.append(int(j))
+                stack.append(j)
+                members.append(j)
         groups.append(np.array(sorted(members), dtype=np.int64))
     return groups
 
@@ -146,7 +152,9 @@ def find_groups(positions: np.ndarray, link_radius: float, min_radius: float = 0
     out = []
     for members in connected_groups(pos, link_radius, visible):
         centre, radius = enclosing_circle(pos[members])
-        out.append(Group(members, centre, radius, max(radius, min_radius), vel[members].mean(axis=0)))
+        # The mean as np.mean computes it (sum, then divide), without its wrapper's overhead.
+        velocity = np.add.reduce(vel[members], axis=0) / members.shape[0]
+        out.append(Group(members, centre, radius, max(radius, min_radius), velocity))
     return out
 
 

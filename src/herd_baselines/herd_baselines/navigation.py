@@ -29,6 +29,7 @@ straggler towards a moving group centre), point to point, which no per-goal fiel
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from typing import Protocol, runtime_checkable
 
@@ -145,9 +146,11 @@ class LatticeRoadmap:
     def _cell_of(self, point: np.ndarray) -> tuple[int, int]:
         res = self.space.resolution
         rows, cols = self.space.shape
-        c = int(np.clip(np.floor((point[0] - self.space.origin[0]) / res), 0, cols - 1))
-        r = int(np.clip(np.floor((point[1] - self.space.origin[1]) / res), 0, rows - 1))
-        return r, c
+        x = (float(point[0]) - float(self.space.origin[0])) / res
+        y = (float(point[1]) - float(self.space.origin[1])) / res
+        if not (math.isfinite(x) and math.isfinite(y)):  # numpy's clip of inf (NaN raises either way)
+            return (int(np.clip(np.floor(y), 0, rows - 1)), int(np.clip(np.floor(x), 0, cols - 1)))
+        return min(max(math.floor(y), 0), rows - 1), min(max(math.floor(x), 0), cols - 1)
 
     def _seen_from(self, cell: tuple[int, int], clearance: float) -> np.ndarray:
         res = self.space.resolution
@@ -355,28 +358,15 @@ class PlannerRoadmap:
 
 
 ROADMAPS = ("planner", "lattice")
-_LATTICES: "OrderedDict[tuple, LatticeRoadmap]" = OrderedDict()
-_PLANNERS: "OrderedDict[tuple, PlannerRoadmap]" = OrderedDict()
-_CACHE_SIZE = 8
-
-
-def _cached(cache: OrderedDict, key: tuple, space: FreeSpace, build):
-    hit = cache.get(key)
-    if hit is not None and hit.space is space:
-        cache.move_to_end(key)
-        return hit
-    value = cache[key] = build()
-    while len(cache) > _CACHE_SIZE:
-        cache.popitem(last=False)
-    return value
 
 
 def roadmap_for(space: FreeSpace, params: NavigationParams) -> RoadmapQuery:
-    """The roadmap ``params.roadmap`` for ``space``, cached per raster object and parameters (a
-    fixed scene is built once per process, whatever the number of episodes)."""
-    lkey = (space.key, params.roadmap_spacing, params.node_clearance, params.edge_clearance,
+    """The roadmap ``params.roadmap`` for ``space``, built once per raster object and parameters
+    and kept as long as the raster (``FreeSpace.derived``): a fixed scene is built once per
+    process, a random one once for every controller run on it, whatever the number of episodes."""
+    lkey = (params.roadmap_spacing, params.node_clearance, params.edge_clearance,
             params.preferred_clearance, params.clearance_cost)
-    lattice = _cached(_LATTICES, lkey, space, lambda: LatticeRoadmap(space, params))
+    lattice = space.derived(("lattice",) + lkey, lambda: LatticeRoadmap(space, params))
     if params.roadmap == "lattice":
         return lattice
-    return _cached(_PLANNERS, lkey, space, lambda: PlannerRoadmap(space, lattice))
+    return space.derived(("planner",) + lkey, lambda: PlannerRoadmap(space, lattice))

@@ -54,17 +54,17 @@ class Strombom(RuleController):
         p = self.params
         sheep = obs.sheep_pos
         n = sheep.shape[0]
-        centre = sheep.mean(axis=0)
+        centre = np.add.reduce(sheep, axis=0) / n  # the mean, as np.mean computes it
         speed = p.speed_ratio * self.cfg.sheep.max_speed
         noise = None
         if p.noise > 0.0:
             a = self.rng.uniform(0.0, 2.0 * np.pi)
             noise = p.noise * np.array([np.cos(a), np.sin(a)])
-        nearest = float(np.min(np.hypot(*(sheep - obs.shepherd_pos).T)))
+        nearest = float(np.hypot(*(sheep - obs.shepherd_pos).T).min())
         if nearest < p.standstill_distance:
             return Plan(obs.shepherd_pos.copy(), "stand", hold=True)
         spread = np.hypot(*(sheep - centre).T)
-        if np.all(spread <= p.r_a * n ** (2.0 / 3.0)):
+        if (spread <= p.r_a * n ** (2.0 / 3.0)).all():
             aim = obs.goal
             if p.use_milestones:
                 aim, _ = self.roadmap.milestones(centre, obs.goal, p.milestone_distance)

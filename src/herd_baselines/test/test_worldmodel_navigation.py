@@ -49,6 +49,41 @@ def test_clearance_and_segments_match_the_exact_geometry(filter_world):
     assert not space.segment_free(np.array([np.nan, 1.0]), np.array([5.0, 5.0]))[0]
 
 
+def test_a_segment_alone_gets_the_answer_of_its_samples():
+    # One segment takes a shortcut when an end's clearance proves the answer; two are sampled.
+    rng = np.random.default_rng(3)
+    for kind, options in (("filter-0", {}), ("random", {"density": 0.3}), ("fences-4", {"gaps": 2})):
+        space = FreeSpace.from_world(make_scene(kind, 1, **options).world)
+        a = rng.uniform(-10.0, 260.0, size=(3000, 2))
+        b = a + rng.normal(0.0, 1.0, size=(3000, 1)) * rng.choice([2.0, 10.0, 40.0, 300.0], size=(3000, 1))
+        for clearance in (0.0, 1.5, 4.0):
+            sampled = [space.segment_free(np.stack([p, p]), np.stack([q, q]), clearance)[0] for p, q in zip(a, b)]
+            alone = [space.segment_free(p, q, clearance)[0] for p, q in zip(a, b)]
+            assert alone == sampled
+            assert [space.clearance(p)[0] for p in a[:200]] == space.clearance(a[:200]).tolist()
+
+
+def test_roadmaps_are_built_once_per_raster_and_parameters(filter_world):
+    from herd_baselines.simple_rule import SimpleRule
+    from herd_baselines.strombom import Strombom
+
+    space = FreeSpace.from_world(filter_world)
+    params = NavigationParams(roadmap="lattice")
+    assert roadmap_for(space, params) is roadmap_for(space, NavigationParams(roadmap="lattice"))
+    assert roadmap_for(space, NavigationParams(roadmap="lattice", roadmap_spacing=7.0)) is not roadmap_for(space, params)
+    other = FreeSpace(space.blocked.copy())  # the same cells, another raster object
+    assert roadmap_for(other, params) is not roadmap_for(space, params)
+    # Every controller run on one world shares its world model and its roadmaps, even after the
+    # geometry cache has moved on (a batch of more random scenes than it holds).
+    world = make_scene("random", 5, density=0.2).world
+    a, b = SimpleRule(), Strombom()
+    a.reset(world, None, 0)
+    for seed in range(40):
+        FreeSpace.from_world(make_scene("random", 100 + seed, density=0.2).world)
+    b.reset(world, None, 0)
+    assert b.space is a.space and b.roadmap is a.roadmap
+
+
 def test_lattice_paths_avoid_obstacles_and_milestones(filter_world):
     space = FreeSpace.from_world(filter_world)
     rm = LatticeRoadmap(space, NavigationParams())

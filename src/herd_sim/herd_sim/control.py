@@ -62,9 +62,23 @@ def run_episodes(episodes: Sequence[EpisodeSpec], make_controller: Callable[[], 
     Returns the results and, with ``record``, per episode the decision-time trajectory
     (``shepherd`` (T, 2), ``centre`` (T, 2), ``sheep`` final (N, 2)) for pictures.
     """
+    return run_batch(episodes, [make_controller() for _ in episodes], cfg, record)
+
+
+def run_batch(episodes: Sequence[EpisodeSpec], controllers: Sequence[Controller], cfg: SimConfig | None = None,
+              record: bool = False) -> tuple[list[EpisodeResult], list[dict]]:
+    """:func:`run_episodes` with the controller of each episode given (``controllers[i]`` runs
+    ``episodes[i]``; an episode may appear several times, e.g. once per controller compared).
+
+    One simulator steps them all: its cost per step is mostly fixed, so one batch of every
+    controller's episodes costs about what one controller's did. Environments are independent
+    (the simulator's batch equals its single environments bit for bit), so each result is the
+    one its episode gets alone.
+    """
     cfg = cfg or SimConfig()
+    if len(controllers) != len(episodes):
+        raise ValueError(f"run_batch needs one controller per episode, got {len(controllers)} for {len(episodes)}")
     sim = HerdSim(list(episodes), cfg)
-    controllers = [make_controller() for _ in episodes]
     for c, e in zip(controllers, episodes):
         c.reset(e.scene.world, cfg, e.seed)
     traces = [{"shepherd": [sim.state.shepherd_pos[i].copy()], "centre": [sim.state.sheep_pos[i].mean(0)]}

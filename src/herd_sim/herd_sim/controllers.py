@@ -106,14 +106,22 @@ def make_controller(name: str, **params: Any):
     ``params_file=PATH`` (optional) first loads the factory's ``Params`` dataclass from that
     YAML, then applies the other overrides.
     """
+    return controller_maker(name, **params)()
+
+
+def controller_maker(name: str, **params: Any):
+    """A function of no arguments returning a new controller ``name`` (as :func:`make_controller`)
+    on each call: the name is looked up and a ``params_file`` read once, not per instance (an
+    entry-point scan costs tens of milliseconds, an evaluation makes one controller per episode)."""
     factory = controller_factory(name)
     params_file = params.pop("params_file", None)
     if params_file:
         Params = getattr(factory, "Params", None)
         if Params is None:
             raise ValueError(f"controller {name!r} takes no parameter file")
-        return factory(load_params(Params, params_file), **params)
-    return factory(**params)
+        loaded = load_params(Params, params_file)
+        return lambda: factory(loaded, **params)
+    return lambda: factory(**params)
 
 
 def node_class(name: str):

@@ -123,6 +123,14 @@ class DistanceFields:
             raise ValueError(f"batched worlds must share one size, got {sorted(sizes)}")
         return cls([w.distance_grid for w in worlds])
 
+    def subset(self, envs: np.ndarray) -> "DistanceFields":
+        """The fields of the environments ``envs`` (indices into this batch), sharing the grids."""
+        sub = object.__new__(DistanceFields)
+        sub.__dict__.update(self.__dict__)
+        sub._base = self._base[envs]
+        sub._offsets = {}
+        return sub
+
     def env_index(self, shape: tuple[int, ...]) -> np.ndarray:
         """Flat environment index for points laid out ``(B, M)``, as ``query_flat`` wants it."""
         return np.broadcast_to(np.arange(len(self._base))[:, None], shape).ravel()
@@ -462,6 +470,11 @@ def clip_force(force: np.ndarray, max_force: float) -> np.ndarray:
     if not np.isfinite(force).all():
         raise ValueError(f"shepherd force must be finite, got {force.tolist()}")
     mag = np.sqrt(np.add.reduce(force * force, axis=-1, keepdims=True))
+    overflow = np.isinf(mag)
+    if overflow.any():  # |f| beyond ~1e154: f * f overflowed, so measure the force scaled down first
+        scale = np.max(np.abs(force), axis=-1, keepdims=True)
+        unit = force / np.where(scale > 0, scale, 1.0)
+        mag = np.where(overflow, scale * np.sqrt(np.add.reduce(unit * unit, axis=-1, keepdims=True)), mag)
     # max / max(mag, max) is exactly 1 unless mag > max_force, and then scales the force to max_force.
     return force * (max_force / np.maximum(mag, max_force))
 

@@ -152,6 +152,8 @@ class HerdSim:
         self.flock_path = np.zeros(b)
         self._last_shepherd = self.state.shepherd_pos.copy()
         self._last_centre = flock_centre(self.state.sheep_pos)
+        self._running_key: bytes | None = None  # the running set _running_models belong to
+        self._running_models: tuple[Behavior, DistanceFields] | None = None
         self._update_status()
 
     @property
@@ -206,14 +208,17 @@ class HerdSim:
             running = ~self.done
             if not running.any():
                 break
-            new = step(self.state, force, self.behavior, self.fields, self.cfg)
-            keep = running[:, None, None]
-            self.state = FlockState(
-                np.where(keep, new.sheep_pos, self.state.sheep_pos),
-                np.where(keep, new.sheep_vel, self.state.sheep_vel),
-                np.where(running[:, None], new.shepherd_pos, self.state.shepherd_pos),
-                np.where(running[:, None], new.shepherd_vel, self.state.shepherd_vel),
-            )
+            if running.all():
+                new = step(self.state, force, self.behavior, self.fields, self.cfg)
+                keep = running[:, None, None]
+                self.state = FlockState(
+                    np.where(keep, new.sheep_pos, self.state.sheep_pos),
+                    np.where(keep, new.sheep_vel, self.state.sheep_vel),
+                    np.where(running[:, None], new.shepherd_pos, self.state.shepherd_pos),
+                    np.where(running[:, None], new.shepherd_vel, self.state.shepherd_vel),
+                )
+            else:
+                self._step_running(np.flatnonzero(running), force)
             self.steps += running
             self._update_status()
             finished_now = running & self.done
@@ -221,6 +226,30 @@ class HerdSim:
                 self._sample_paths(finished_now)
         self._sample_paths(~self.done)
         return self.done
+
+    def _step_running(self, idx: np.ndarray, force: np.ndarray) -> None:
+        """One step of the running environments ``idx`` only; the ended ones stay frozen.
+
+        The simulator's cost grows with the batch, and a batch of episodes runs until its
+        longest one ends. Its environments are independent (a batch equals its single
+        environments bit for bit), so stepping the running ones alone changes no result."""
+        key = idx.tobytes()
+        if self._running_key != key:  # the running set changes only when an episode ends
+            b = self.behavior
+            self._running_models = (Behavior(b.separation[idx], b.alignment[idx], b.cohesion[idx], b.fear[idx]),
+                                    self.fields.subset(idx))
+            self._running_key = key
+        behavior, fields = self._running_models
+        s = self.state
+        new = step(FlockState(s.sheep_pos[idx], s.sheep_vel[idx], s.shepherd_pos[idx], s.shepherd_vel[idx]),
+                   force[idx], behavior, fields, self.cfg)
+        arrays = []
+        for old, part in ((s.sheep_pos, new.sheep_pos), (s.sheep_vel, new.sheep_vel),
+                          (s.shepherd_pos, new.shepherd_pos), (s.shepherd_vel, new.shepherd_vel)):
+            full = old.copy()
+            full[idx] = part
+            arrays.append(full)
+        self.state = FlockState(*arrays)
 
     def replace(self, i: int, episode: EpisodeSpec) -> None:
         """Start a new episode in slot ``i`` (auto-reset for training); other slots continue."""
@@ -233,6 +262,7 @@ class HerdSim:
             self.fields = DistanceFields.for_worlds([e.scene.world for e in self.episodes])
         self.goal[i] = world.goal
         self.goal_radius[i] = world.goal_radius
+        self._running_key = None  # behaviour and fields of slot i change
         for name in ("separation", "alignment", "cohesion", "fear"):
             getattr(self.behavior, name)[i] = getattr(episode.behavior, name)[0]
         self.state.sheep_pos[i] = episode.initial.sheep_pos[0]

@@ -5,8 +5,8 @@
 
 Episode ``i`` of a scenario uses seed ``seed + i`` for every controller (same scenes, flocks and
 behaviour draws). The episodes are split over ``--workers`` processes (round-robin by index);
-each worker builds its episodes once per scenario and runs every controller on them with
-``herd_sim.control.run_episodes`` (batched in-process). Reported per scenario and controller:
+each worker builds its episodes once per scenario and runs every controller on them in one
+simulator batch (``herd_sim.control.run_batch``). Reported per scenario and controller:
 
 - success rate (every sheep in the goal circle before the step limit);
 - completion time of the successes, mean and std, in simulation steps;
@@ -86,8 +86,8 @@ def run_chunk(job: dict) -> list[dict]:
     ``job``: ``scenario``, ``options`` (scenario options, e.g. ``{"gaps": 2}``), ``sim``
     (:func:`build_config` keywords), ``seeds``, ``controllers``, ``params`` (per controller) and
     ``registered`` (run-time registrations to repeat in a worker process)."""
-    from herd_sim.control import run_episodes
-    from herd_sim.controllers import make_controller, register
+    from herd_sim.control import run_batch
+    from herd_sim.controllers import controller_maker, register
     from herd_sim.episode import make_episode
 
     for name, target in job.get("registered", {}).items():
@@ -95,32 +95,29 @@ def run_chunk(job: dict) -> list[dict]:
     cfg = build_config(**job.get("sim", {}))
     options = dict(job.get("options") or {})
     episodes = [make_episode(job["scenario"], s, cfg, **options) for s in job["seeds"]]
+    names = list(job["controllers"])
+    # Every controller's episodes in one simulator batch (controller-major): the simulator's
+    # fixed cost per step is paid once, and the controllers of one scene share its world model.
+    makers = [controller_maker(name, **dict(job["params"].get(name, {}))) for name in names]
+    made = [make() for make in makers for _ in episodes]
+    t0 = time.perf_counter()
+    results, _ = run_batch(episodes * len(names), made, cfg)
+    wall = time.perf_counter() - t0
     rows = []
-    for name in job["controllers"]:
-        made = []
-        overrides = dict(job["params"].get(name, {}))
-
-        def factory():
-            c = make_controller(name, **overrides)
-            made.append(c)
-            return c
-
-        t0 = time.perf_counter()
-        results, _ = run_episodes(episodes, factory, cfg)
-        wall = time.perf_counter() - t0
-        for r, c in zip(results, made):
-            row = asdict(r)
-            row.pop("behavior", None)
-            row.update(controller=name, fear=None if cfg.randomization.fear is not None else cfg.sheep.fear,
-                       separation=None if cfg.randomization.separation is not None else cfg.sheep.separation,
-                       cohesion=None if cfg.randomization.cohesion is not None else cfg.sheep.cohesion,
-                       max_steps=cfg.episode.max_steps, options=dict(options),
-                       stop_turns=int(getattr(c, "stop_turns", 0)),
-                       modes=dict(getattr(c, "mode_counts", {})), wall_s=wall / max(len(results), 1))
-            rows.append(row)
-        if not job.get("quiet"):
-            print(f"[worker {os.getpid()}] {job['scenario']} {name}: {len(results)} episodes in {wall:.1f} s",
-                  file=sys.stderr, flush=True)
+    for k, (r, c) in enumerate(zip(results, made)):
+        name = names[k // len(episodes)]
+        row = asdict(r)
+        row.pop("behavior", None)
+        row.update(controller=name, fear=None if cfg.randomization.fear is not None else cfg.sheep.fear,
+                   separation=None if cfg.randomization.separation is not None else cfg.sheep.separation,
+                   cohesion=None if cfg.randomization.cohesion is not None else cfg.sheep.cohesion,
+                   max_steps=cfg.episode.max_steps, options=dict(options),
+                   stop_turns=int(getattr(c, "stop_turns", 0)),
+                   modes=dict(getattr(c, "mode_counts", {})), wall_s=wall / max(len(results), 1))
+        rows.append(row)
+    if not job.get("quiet"):
+        print(f"[worker {os.getpid()}] {job['scenario']} {', '.join(names)}: {len(results)} episodes in {wall:.1f} s",
+              file=sys.stderr, flush=True)
     return rows
 
 

@@ -44,8 +44,10 @@ SCENARIO_OPTIONS = ("gaps", "density")
 COEFFICIENTS = ("fear", "separation", "cohesion", "alignment")
 ROW_FIELDS = ("key", "experiment", "scenario", "x", "setting", "controller", "model", "seed", "status", "steps",
               "shepherd_path_m", "flock_path_m", "rejected_forces")
-CHUNK = 25
-"""Seeds per job: one batched simulator per (setting, controller, chunk)."""
+CHUNK = 50
+"""Seeds per job: one batched simulator per (setting, chunk), every controller's episodes in it
+(the simulator's step costs ~0.4 ms for one environment, ~0.8 ms for 150: batches of 50 seeds x
+3 rules amortize it; the rows do not depend on the chunking)."""
 
 
 @dataclass(frozen=True)
@@ -207,9 +209,10 @@ def _job_rows(job: dict) -> list[dict]:
     s: Setting = job["setting"]
     out = []
     for r in rows:
-        out.append({"key": row_key(s, r["controller"], job["model"], r["seed"]), "experiment": s.experiment,
+        model = job["models"][r["controller"]]
+        out.append({"key": row_key(s, r["controller"], model, r["seed"]), "experiment": s.experiment,
                     "scenario": s.scenario, "x": "" if s.x is None else s.x, "setting": s.setting_id,
-                    "controller": r["controller"], "model": job["model"], "seed": r["seed"], "status": r["status"],
+                    "controller": r["controller"], "model": model, "seed": r["seed"], "status": r["status"],
                     "steps": r["steps"], "shepherd_path_m": r["shepherd_path_m"], "flock_path_m": r["flock_path_m"],
                     "rejected_forces": r["rejected_forces"]})
     return out
@@ -217,21 +220,31 @@ def _job_rows(job: dict) -> list[dict]:
 
 def plan_jobs(settings: list[Setting], controllers: list[str], params: dict[str, dict], models: dict[str, str],
               scenes: dict[str, tuple | None], done: set[str], registered: dict | None = None) -> list[dict]:
-    """The jobs still to run: per setting and controller, chunks of the seeds without a row."""
+    """The jobs still to run: per setting, chunks of the seeds without a row. Controllers missing
+    the same seeds share a job: one simulator batch runs all their episodes (its cost per step
+    is mostly fixed) and they share the per-scene world models; the rows are the same."""
     jobs = []
     for s in settings:
+        by_todo: dict[tuple, list[str]] = {}
         for name in controllers:
             allowed = scenes.get(name)
             if allowed is not None and s.scenario not in allowed:
                 continue
             model = models.get(name, "")
-            todo = [s.seed + i for i in range(s.runs) if row_key(s, name, model, s.seed + i) not in done]
+            todo = tuple(s.seed + i for i in range(s.runs) if row_key(s, name, model, s.seed + i) not in done)
+            by_todo.setdefault(todo, []).append(name)
+        for todo, names in by_todo.items():
             for k in range(0, len(todo), CHUNK):
-                chunk = dict(scenario=s.scenario, options=dict(s.options), sim=s.sim(), seeds=todo[k:k + CHUNK],
-                             controllers=[name], params={name: params.get(name, {})},
+                chunk = dict(scenario=s.scenario, options=dict(s.options), sim=s.sim(), seeds=list(todo[k:k + CHUNK]),
+                             controllers=list(names), params={n: params.get(n, {}) for n in names},
                              registered=dict(registered or {}))
-                jobs.append({"setting": s, "model": model, "chunk": chunk})
+                jobs.append({"setting": s, "models": {n: models.get(n, "") for n in names}, "chunk": chunk})
     return jobs
+
+
+def job_episodes(job: dict) -> int:
+    """The episodes (rows) a job runs: its seeds times its controllers."""
+    return len(job["chunk"]["seeds"]) * len(job["chunk"]["controllers"])
 
 
 BACKENDS = ("local", "ray")
@@ -248,7 +261,7 @@ def run_jobs(jobs: list[dict], out_csv: Path, workers: int, progress: bool | Non
     out_csv.parent.mkdir(parents=True, exist_ok=True)
     _drop_cut_off_line(out_csv)
     new_file = not out_csv.is_file() or out_csv.stat().st_size == 0
-    total = sum(len(j["chunk"]["seeds"]) for j in jobs)
+    total = sum(job_episodes(j) for j in jobs)
     bar = _progress(total, progress)
     written = 0
     with open(out_csv, "a", newline="") as f:
@@ -580,7 +593,7 @@ def main(argv: list[str] | None = None) -> int:
     out_csv = out / "episodes.csv"
     done = {r["key"] for r in read_rows(out_csv)}
     jobs = [] if args.report_only else plan_jobs(settings, names, params, models, scenes, done, dict(_RUNTIME))
-    episodes = sum(len(j["chunk"]["seeds"]) for j in jobs)
+    episodes = sum(job_episodes(j) for j in jobs)
     print(f"suite {args.suite}: {len(settings)} settings x {len(names)} controller(s); "
           f"{len(done)} episodes done, {episodes} to run ({args.workers} workers)", flush=True)
     for n, sc in scenes.items():
@@ -591,6 +604,8 @@ def main(argv: list[str] | None = None) -> int:
     command = "experiments " + " ".join(sys.argv[1:] if argv is None else argv)
     t0 = time.perf_counter()
     if jobs:
+        # The longest episodes first, so that the last jobs, when workers run out of work, are short.
+        jobs.sort(key=lambda j: -j["setting"].max_steps)
         run_jobs(jobs, out_csv, args.workers, backend=args.backend, address=args.address)
     wall = time.perf_counter() - t0
     keys = {row_key(s, n, models.get(n, ""), s.seed + i) for s in settings for n in names for i in range(s.runs)}

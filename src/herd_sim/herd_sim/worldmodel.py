@@ -18,6 +18,7 @@ about half a cell of ``World.signed_distance``); negative inside obstacles and o
 from __future__ import annotations
 
 import hashlib
+import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -82,7 +83,13 @@ class FreeSpace:
         if hit is not None:
             _CACHE.move_to_end(key)
             return hit
-        space = FreeSpace(world.occupancy(resolution) > 0, resolution, np.zeros(2))
+        # Also kept by the world itself: a batch of more worlds than the cache holds (every
+        # controller's episodes of a random scene) still builds each raster, and what is
+        # derived from it (roadmaps), once.
+        own = getattr(world, "__dict__", {}).setdefault("_free_spaces", {})
+        space = own.get(float(resolution))
+        if space is None:
+            space = own[float(resolution)] = FreeSpace(world.occupancy(resolution) > 0, resolution, np.zeros(2))
         _CACHE[key] = space
         while len(_CACHE) > _CACHE_SIZE:
             _CACHE.popitem(last=False)
@@ -97,6 +104,15 @@ class FreeSpace:
         if unknown_blocked:
             blocked |= values < 0
         return FreeSpace(blocked, float(resolution), np.asarray(origin, dtype=np.float64))
+
+    def derived(self, key: tuple, build):
+        """``build()``, computed once per ``key`` for this raster and kept as long as it lives
+        (the controllers' roadmaps of it)."""
+        own = self.__dict__.setdefault("_derived", {})
+        value = own.get(key)
+        if value is None:
+            value = own[key] = build()
+        return value
 
     # -- geometry --------------------------------------------------------------------------
     @property
@@ -119,14 +135,31 @@ class FreeSpace:
     def clearance(self, points) -> np.ndarray:
         """Clearance ``(M,)`` px of points ``(M, 2)`` (or ``(2,)``); negative when blocked/outside/NaN."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        rel = (pts - self.origin) * (1.0 / self.resolution)
+        if pts.shape[0] == 1:  # the controllers' usual query: scalar arithmetic, same values
+            return np.array([self.clearance_at(float(pts[0, 0]), float(pts[0, 1]))])
+        return self._clearance_xy(pts[:, 0], pts[:, 1])
+
+    def clearance_at(self, x: float, y: float) -> float:
+        """Clearance px of the point ``(x, y)`` (what :meth:`clearance` gives for it)."""
+        inv = 1.0 / self.resolution
+        cx = (x - float(self.origin[0])) * inv
+        cy = (y - float(self.origin[1])) * inv
         rows, cols = self.blocked.shape
-        x, y = rel[:, 0], rel[:, 1]
-        inside = (x >= 0.0) & (x < cols) & (y >= 0.0) & (y < rows)  # False for NaN
+        if 0.0 <= cx < cols and 0.0 <= cy < rows:  # False for NaN
+            return float(self._clearance[int(cy), int(cx)])
+        return -self.resolution
+
+    def _clearance_xy(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Clearance at points given as coordinate arrays (any one shape)."""
+        inv = 1.0 / self.resolution
+        cx = (x - self.origin[0]) * inv
+        cy = (y - self.origin[1]) * inv
+        rows, cols = self.blocked.shape
+        inside = (cx >= 0.0) & (cx < cols) & (cy >= 0.0) & (cy < rows)  # False for NaN
         if inside.all():
-            return self._clearance[y.astype(np.int64), x.astype(np.int64)]
-        out = np.full(pts.shape[0], -self.resolution)
-        out[inside] = self._clearance[y[inside].astype(np.int64), x[inside].astype(np.int64)]
+            return self._clearance[cy.astype(np.int64), cx.astype(np.int64)]
+        out = np.full(cx.shape, -self.resolution)
+        out[inside] = self._clearance[cy[inside].astype(np.int64), cx[inside].astype(np.int64)]
         return out
 
     def is_free(self, points, clearance: float = 0.0) -> np.ndarray:
@@ -141,6 +174,9 @@ class FreeSpace:
         """
         a = np.asarray(p0, dtype=np.float64).reshape(-1, 2)
         b = np.asarray(p1, dtype=np.float64).reshape(-1, 2)
+        if a.shape[0] == 1 and b.shape[0] == 1:
+            return np.array([self._one_segment_free(float(a[0, 0]), float(a[0, 1]), float(b[0, 0]),
+                                                    float(b[0, 1]), clearance)])
         if a.shape[0] != b.shape[0]:
             a, b = np.broadcast_arrays(a, b)
         d = b - a
@@ -152,10 +188,44 @@ class FreeSpace:
                 ok[good] = self.segment_free(a[good], b[good], clearance)
             return ok
         n = max(int(longest / (0.5 * self.resolution)) + 2, 2)
+        # Segments an end's clearance proves free (see _one_segment_free) need no samples; the
+        # others are sampled n times, n set by the longest segment of all, as always.
+        lengths = np.sqrt(np.sum(d * d, axis=1))
+        floor = max(clearance, 0.0) + lengths + 2.0 * self.resolution
+        proven = (self._clearance_xy(a[:, 0], a[:, 1]) > floor) | (self._clearance_xy(b[:, 0], b[:, 1]) > floor)
+        if proven.all():
+            return proven
+        todo = np.flatnonzero(~proven)
+        a, d = a[todo], d[todo]
         t = _unit_steps(n)
-        samples = a[:, None, :] + t[None, :, None] * d[:, None, :]
-        c = self.clearance(samples.reshape(-1, 2)).reshape(a.shape[0], n)
-        return np.all(c > clearance, axis=1) if clearance > 0 else np.all(c >= 0.0, axis=1)
+        # Samples a + t d, x and y apart (the same products and sums as on (M, n, 2) arrays).
+        xs = a[:, 0:1] + t * d[:, 0:1]
+        ys = a[:, 1:2] + t * d[:, 1:2]
+        c = self._clearance_xy(xs, ys)
+        # Every sample above the clearance <=> the smallest one is (the values are finite).
+        least = c.min(axis=1)
+        proven[todo] = least > clearance if clearance > 0 else least >= 0.0
+        return proven
+
+    def _one_segment_free(self, ax: float, ay: float, bx: float, by: float, clearance: float) -> bool:
+        """:meth:`segment_free` of one segment, the controllers' usual query (same samples, same
+        answer), with a shortcut that samples nothing when an end's clearance proves the answer."""
+        dx, dy = bx - ax, by - ay
+        length = math.sqrt(dx * dx + dy * dy)
+        if not math.isfinite(length):  # a non-finite end
+            return False
+        # The clearance is a distance between cell centres (minus half a cell): 1-Lipschitz over
+        # them, and a sample's cell centre lies within length + sqrt(2) cells of an end's. So an
+        # end with more clearance than the floor + length + 2 cells frees every sample (and
+        # keeps them all inside the raster, whose outside ring counts as blocked).
+        floor = max(clearance, 0.0) + length + 2.0 * self.resolution
+        if self.clearance_at(ax, ay) > floor or self.clearance_at(bx, by) > floor:
+            return True
+        n = max(int(length / (0.5 * self.resolution)) + 2, 2)
+        t = _unit_steps(n)
+        c = self._clearance_xy(ax + t * dx, ay + t * dy)  # the general path's sample arithmetic
+        least = float(c.min())
+        return least > clearance if clearance > 0 else least >= 0.0
 
     def pull_free(self, point: np.ndarray, towards: np.ndarray, clearance: float = 0.0,
                   samples: int = 32) -> np.ndarray:
@@ -163,7 +233,8 @@ class FreeSpace:
         (``towards`` itself when none is free). Both ``(2,)`` px."""
         p = np.asarray(point, dtype=np.float64)
         q = np.asarray(towards, dtype=np.float64)
-        if self.is_free(p, clearance)[0]:
+        c = self.clearance_at(float(p[0]), float(p[1]))
+        if (c > clearance) if clearance > 0 else (c >= 0.0):
             return p
         t = np.linspace(0.0, 1.0, samples + 1)[1:]
         pts = p[None] + t[:, None] * (q - p)[None]

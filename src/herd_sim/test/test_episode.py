@@ -47,6 +47,28 @@ def test_batched_episodes_equal_single_episodes():
         assert np.array_equal(traces_s[0]["shepherd"], traces_b[i]["shepherd"])
 
 
+def test_an_environment_that_ends_early_leaves_the_others_as_they_run_alone():
+    # Once one environment ends only the running ones are stepped; that must not change them.
+    cfg = SimConfig(randomization=BehaviorRandomization.paper())
+    episodes = [make_episode(k, s, cfg) for k, s in [("filter-0", 2), ("random", 3), ("fences-4", 4)]]
+    forces = np.random.default_rng(0).uniform(-15.0, 15.0, size=(40, 3, 2))
+    batch = HerdSim(episodes, cfg)
+    alone = [HerdSim([e], cfg) for e in episodes]
+    for k, force in enumerate(forces):
+        if k == 5:
+            batch.abort(1, "controller_lost")
+            frozen = batch.state.sheep_pos[1].copy()
+        batch.step(force)
+        for i, sim in enumerate(alone):
+            if i != 1 or k < 5:
+                sim.step(force[i:i + 1])
+    assert np.array_equal(batch.state.sheep_pos[1], frozen)
+    for i in (0, 2):
+        assert np.array_equal(batch.state.sheep_pos[i], alone[i].state.sheep_pos[0])
+        assert np.array_equal(batch.state.shepherd_vel[i], alone[i].state.shepherd_vel[0])
+        assert batch.result(i) == alone[i].result(0)
+
+
 def test_open_field_push_succeeds_and_reports_metrics():
     cfg = SimConfig()
     results, traces = run_episodes([make_episode("open", 1, cfg)], PushBehind, cfg, record=True)

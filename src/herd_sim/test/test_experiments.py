@@ -62,6 +62,18 @@ def test_the_paper_suite_has_the_papers_settings():
     assert len(quick) == len(settings) and {s.runs for s in quick if s.experiment == "filter-fear"} == {50}
 
 
+def test_controllers_missing_the_same_seeds_share_a_job(suite):
+    s = ex.load_suite(f"{suite}:tiny")[0]  # 4 runs
+    jobs = ex.plan_jobs([s], ["a", "b"], {"b": {"k": 1}}, {"b": "m"}, {}, set())
+    assert [(j["chunk"]["controllers"], j["chunk"]["seeds"]) for j in jobs] == [(["a", "b"], [7, 8, 9, 10])]
+    assert jobs[0]["models"] == {"a": "", "b": "m"} and jobs[0]["chunk"]["params"] == {"a": {}, "b": {"k": 1}}
+    assert ex.job_episodes(jobs[0]) == 8
+    # A resumed run: "a" has seed 7 already, so the two go apart.
+    jobs = ex.plan_jobs([s], ["a", "b"], {}, {"b": "m"}, {}, {ex.row_key(s, "a", "", 7)})
+    assert [(j["chunk"]["controllers"], j["chunk"]["seeds"]) for j in jobs] == [(["a"], [8, 9, 10]),
+                                                                               (["b"], [7, 8, 9, 10])]
+
+
 def test_options_reach_the_scene():
     none = make_scene("fences-4", 3, gaps=0)
     three = make_scene("fences-4", 3, gaps=3)

@@ -170,17 +170,13 @@ def test_clip_force_keeps_direction_and_caps_magnitude(fx, fy, max_force):
         np.testing.assert_allclose(out / math.hypot(*out), np.array([fx, fy]) / mag, rtol=0, atol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "dynamics.clip_force computes |f| as sqrt(fx*fx + fy*fy), which overflows to inf for "
-    "|f| > ~1.34e154: the force is then scaled by max_force/inf = 0 and a huge finite command "
-    "becomes zero force instead of max_force in its direction (e.g. (1e155, 0) -> (0, 0)); the "
-    "fix (np.hypot, or scaling before squaring) belongs in dynamics.py/episode.py, not edited here"))
 @settings(max_examples=max(5, EXAMPLES // 3))
 @given(fx=FINITE, fy=FINITE)
 @example(fx=1e155, fy=0.0)
 def test_clip_force_caps_huge_finite_forces_instead_of_zeroing_them(fx, fy):
     """Property 4 (all finite magnitudes): a finite command above ``max_force`` is applied at
-    ``max_force``, whatever its size."""
+    ``max_force``, whatever its size (regression: beyond ~1e154, f * f overflowed and the force
+    was applied as zero)."""
     out = clip_force(np.array([[fx, fy]]), 15.0)[0]
     assert math.hypot(*out) == pytest.approx(min(math.hypot(fx, fy), 15.0), rel=1e-9, abs=1e-300)
 
