@@ -309,8 +309,10 @@ def test_nan_forces_are_rejected_and_counted(tmp_path):
 
 def test_interrupting_the_bringup_leaves_no_process_behind(tmp_path):
     out = tmp_path / "out"
+    # Fear 0: the sheep ignore the shepherd, so the episode cannot end before the interrupt
+    # (a solvable one ends in ~4 s on this machine).
     cmd = [sys.executable, "-m", "herd_sim.bringup", "--controller", "simple", "--scenario", "filter-0",
-           "--max-steps", "100000", "--out", str(out), "--domain-id", str(next(_DOMAINS)),
+           "--max-steps", "100000", "--fear", "0", "--out", str(out), "--domain-id", str(next(_DOMAINS)),
            "--record", str(tmp_path / "run.mcap")]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     deadline = time.monotonic() + 60

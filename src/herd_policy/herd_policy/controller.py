@@ -10,9 +10,24 @@ of the episode (:class:`herd_sim.planning.PlannerFieldUser`): it takes the field
 planner parameters are those the model was trained with (``meta["planner"]``; ``field_cache``
 aside), and otherwise refuses it naming both (the shell logs it and counts a fallback) and plans
 in-process with the model's own.
+
+In-process, controllers made from one model file share one loaded network (:func:`shared_model`,
+cached per file for the process), and those sharing a network act on a batch of environments
+together (:meth:`DQNController.act_batch`, the ``herd_sim.control`` batch protocol that
+``run_batch`` uses): one observation call renders every view, one forward pass gives every
+Q-value, and each controller keeps its own frame stack and action-noise RNG. The actions are
+those of :meth:`DQNController.act`, bit for bit: a batched forward pass can round the Q-values
+differently from a batch of one in the last bits (different matmul blocking), so a row whose
+two best Q-values lie within :data:`EXACT_MARGIN` of each other is recomputed alone, as ``act``
+does, before its argmax is taken.
 """
 
 from __future__ import annotations
+
+import os
+import threading
+from collections import OrderedDict
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -23,6 +38,48 @@ from herd_policy.network import QNetwork
 from herd_policy.observation import Observer
 from herd_policy.render import FrameStack
 from herd_sim.control import Observation
+
+
+EXACT_MARGIN = 1e-2
+"""Q-value gap (top two, of a batched forward pass) at or below which :meth:`DQNController.act_batch`
+recomputes the row as a batch of one. The batched and batch-of-one Q-values of the shipped
+ensemble differ by at most ~1e-4 (bench/bench_eval_dqn.py measures it): the argmax is the
+same wherever the gap is larger than twice the difference."""
+
+MODEL_CACHE = 4
+"""Loaded model files kept per process (least recently used dropped first); 0: no sharing."""
+
+_MODELS: "OrderedDict[tuple, tuple]" = OrderedDict()
+_MODELS_LOCK = threading.Lock()
+
+
+def shared_model(path) -> tuple:
+    """``load_model(path)``, shared within the process: the same (network, meta) for every call
+    while the file is unchanged (keyed by resolved path, size, mtime and inode). Loading the
+    shipped ensemble costs about half a second; an evaluation makes a controller per episode.
+    The network is in eval mode and must not be trained or changed in place by its users."""
+    path = Path(path).resolve()
+    if MODEL_CACHE <= 0:
+        return load_model(path)
+    st = os.stat(path)
+    key = (str(path), st.st_size, st.st_mtime_ns, st.st_ino)
+    with _MODELS_LOCK:
+        hit = _MODELS.get(key)
+        if hit is not None:
+            _MODELS.move_to_end(key)
+            return hit
+    loaded = load_model(path)
+    with _MODELS_LOCK:
+        hit = _MODELS.setdefault(key, loaded)
+        _MODELS.move_to_end(key)
+        while len(_MODELS) > MODEL_CACHE:
+            _MODELS.popitem(last=False)
+    return hit
+
+
+def clear_model_cache() -> None:
+    with _MODELS_LOCK:
+        _MODELS.clear()
 
 
 class DQNController:
@@ -40,11 +97,11 @@ class DQNController:
         if model is None and network is None:
             model = DEFAULT_MODEL
         if model is not None:
-            network, meta = load_model(resolve_model_path(model))
+            network, meta = shared_model(resolve_model_path(model))
         if network is None or meta is None:
             raise ValueError("DQNController needs a model file or a network with its metadata")
         self.net = network.eval()
-        self.meta = meta
+        self.meta = dict(meta)
         self.epsilon = float(epsilon)
         self.sheep_mode = meta["env"]["sheep_mode"]
         # The scenes the model was trained on: the experiment suites run it only there.
@@ -95,8 +152,13 @@ class DQNController:
         seen = self.observer.observe([self.world], np.asarray(obs.shepherd_pos, dtype=np.float64).reshape(1, 2),
                                      np.asarray(obs.sheep_pos, dtype=np.float64)[None])
         self._subgoal = seen.subgoal[0]
-        self.last_geodesic = float(seen.geodesic[0])  # px from the flock centre to the goal (inf: unknown)
-        frame = seen.frames[0]
+        return self._push(seen, 0)
+
+    def _push(self, seen, k: int) -> np.ndarray:
+        """Take row ``k`` of an :class:`Observed` as this decision's: stack ``(1, depth, 84, 84)``."""
+        self._subgoal = seen.subgoal[k]
+        self.last_geodesic = float(seen.geodesic[k])  # px from the flock centre to the goal (inf: unknown)
+        frame = seen.frames[k]
         self.last_frame = frame
         if self.fresh:
             stacked = self.stack.reset(frame[None])
@@ -105,12 +167,61 @@ class DQNController:
             stacked = self.stack.push(frame[None])
         return stacked
 
-    def act(self, obs: Observation) -> np.ndarray:
-        stacked = self.observe(obs)
-        with torch.inference_mode():
-            q = self.net(torch.from_numpy(stacked)).numpy()[0]
+    def _decide(self, q: np.ndarray) -> np.ndarray:
+        """The force of Q-values ``q (n_actions,)``: greedy, epsilon and action noise from this
+        controller's RNG."""
         self.last_q = q
         action = int(np.argmax(q))
         if self.epsilon > 0 and self.rng.random() < self.epsilon:
             action = int(self.rng.integers(len(q)))
         return action_to_force(np.array([action]), self.rng, self.actions)[0]
+
+    def act(self, obs: Observation) -> np.ndarray:
+        stacked = self.observe(obs)
+        with torch.inference_mode():
+            q = self.net(torch.from_numpy(stacked)).numpy()[0]
+        return self._decide(q)
+
+    # -- herd_sim.control batch protocol ---------------------------------------------------------
+    @property
+    def batch_group(self):
+        """Controllers acting together: one network object, one observation pipeline; None (act
+        alone) while a planner field is supplied (the node stack)."""
+        if self.observer._given:
+            return None
+        return (id(self.net), self.observer.params, self.sheep_mode, self.observer.centre, self.stack.depth)
+
+    @classmethod
+    def act_batch(cls, controllers, observations) -> np.ndarray:
+        """The forces ``(B, 2)`` that each controller's :meth:`act` gives for its observation, in
+        one observation call and one forward pass (see the module docstring)."""
+        stacked = cls.observe_batch(controllers, observations)
+        qs = cls.q_batch(controllers[0].net, stacked)
+        return np.stack([c._decide(q) for c, q in zip(controllers, qs)])
+
+    @staticmethod
+    def observe_batch(controllers, observations) -> np.ndarray:
+        """:meth:`observe` of each controller (its own observation), rendered in one call: the
+        stacks ``(B, depth, 84, 84)``."""
+        sheep = [np.asarray(o.sheep_pos, dtype=np.float64) for o in observations]
+        if len({s.shape for s in sheep}) > 1:  # flocks of different sizes: one by one
+            return np.concatenate([c.observe(o) for c, o in zip(controllers, observations)])
+        shepherd = np.stack([np.asarray(o.shepherd_pos, dtype=np.float64).reshape(2) for o in observations])
+        seen = controllers[0].observer.observe([c.world for c in controllers], shepherd, np.stack(sheep))
+        return np.concatenate([c._push(seen, k) for k, c in enumerate(controllers)])
+
+    @staticmethod
+    def q_batch(net, stacked: np.ndarray, margin: float = None) -> np.ndarray:
+        """Q-values ``(B, n_actions)`` of frame stacks, one forward pass; a row whose top two lie
+        within ``margin`` (default :data:`EXACT_MARGIN`) recomputed alone, so that every row's
+        argmax is the batch of one's."""
+        margin = EXACT_MARGIN if margin is None else margin
+        x = torch.from_numpy(stacked)
+        with torch.inference_mode():
+            q = np.array(net(x).numpy())
+            if q.shape[0] > 1:
+                top = np.sort(q, axis=1)
+                close = np.flatnonzero(~(top[:, -1] - top[:, -2] > margin))  # NaN: recompute too
+                for k in close:  # a fresh array, as act's input is
+                    q[k] = net(torch.from_numpy(stacked[k:k + 1].copy())).numpy()[0]
+        return q

@@ -96,13 +96,41 @@ class DQNWithFallback:
         self.rule.reset(world, cfg, seed)
         self._clear(cfg.episode if cfg is not None else None)  # the hand-over's default thresholds
 
+    @staticmethod
+    def _broken(obs: Observation) -> bool:
+        return not (np.all(np.isfinite(obs.sheep_pos)) and np.all(np.isfinite(obs.shepherd_pos))) \
+            or len(obs.sheep_pos) == 0
+
     def act(self, obs: Observation) -> np.ndarray:
-        if not (np.all(np.isfinite(obs.sheep_pos)) and np.all(np.isfinite(obs.shepherd_pos))) or len(obs.sheep_pos) == 0:
+        if self._broken(obs):
             return self.rule.act(obs)  # the rule's checks answer a broken observation with zero force
-        force = self.dqn.act(obs)  # always: keeps the DQN's frame stack current
+        return self._after_dqn(obs, self.dqn.act(obs))  # always: keeps the DQN's frame stack current
+
+    def _after_dqn(self, obs: Observation, force: np.ndarray) -> np.ndarray:
         self.handover.observe(obs.sheep_pos, obs.shepherd_pos, float(getattr(self.dqn, "last_geodesic", math.inf)))
         self.mode_counts[self.mode] += 1
         if self.mode == "fallback":
             self.mode_counts[self.reason] += 1
             force = self.rule.act(obs)
+        return force
+
+    # -- herd_sim.control batch protocol: the DQNs of a group act as DQNController.act_batch ------
+    @property
+    def batch_group(self):
+        group = self.dqn.batch_group if isinstance(self.dqn, DQNController) else None
+        return None if group is None else (type(self.dqn), group)
+
+    @classmethod
+    def act_batch(cls, controllers, observations) -> np.ndarray:
+        """Each controller's :meth:`act`, its DQN's decisions made in one batch."""
+        force = np.zeros((len(controllers), 2))
+        rows = [k for k, o in enumerate(observations) if not controllers[k]._broken(o)]
+        for k in sorted(set(range(len(controllers))) - set(rows)):
+            force[k] = controllers[k].rule.act(observations[k])
+        if rows:
+            dqns = [controllers[k].dqn for k in rows]
+            dqn_force = type(dqns[0]).act_batch(dqns, [observations[k] for k in rows]) if len(rows) > 1 \
+                else [dqns[0].act(observations[rows[0]])]
+            for k, f in zip(rows, dqn_force):
+                force[k] = controllers[k]._after_dqn(observations[k], f)
         return force

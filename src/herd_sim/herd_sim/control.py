@@ -4,6 +4,16 @@ A controller maps an :class:`Observation` of one environment to a shepherd force
 force units (magnitude up to ``ShepherdParams.max_force``; larger is scaled down by the
 simulator, non-finite is rejected and counted). The same object runs in-process (here, batched
 over environments) and inside a ROS node (which builds the Observation from messages).
+
+Batched acting (optional, in-process): a controller whose class has ``act_batch`` and whose
+``batch_group`` is not None may decide for several environments at once. :func:`run_batch`
+groups the running environments whose controllers have the same class and an equal
+``batch_group`` and, for a group of two or more, calls ``type(c).act_batch(controllers,
+observations)`` once per decision (forces ``(B, 2)``, row k for ``controllers[k]``) instead of
+each one's ``act``; the others (and groups of one) act one by one. ``act_batch`` must leave every
+controller exactly as its own ``act`` would (same forces, same state, bit for bit), so that a
+result never depends on which episodes ran beside it: e.g. one rendering call and one network
+forward pass for the DQN controllers sharing a network.
 """
 
 from __future__ import annotations
@@ -47,6 +57,32 @@ class Controller(Protocol):
     def subgoal(self) -> np.ndarray | None:
         """The point the controller currently steers to (published for debugging), if any."""
 
+    # Optional (not part of the runtime check), see the module docstring:
+    #   batch_group: Hashable | None            -- controllers acting together (None: alone)
+    #   @classmethod act_batch(cls, controllers, observations) -> np.ndarray (B, 2)
+
+
+def batch_groups(controllers: Sequence, indices) -> tuple[list[list[int]], list[int]]:
+    """Split environment ``indices`` into groups that act together (two or more controllers of
+    one class with ``act_batch`` and an equal, not-None ``batch_group``; first-seen order) and
+    the rest, which act one by one."""
+    groups: dict = {}
+    alone = []
+    for i in indices:
+        c = controllers[i]
+        key = getattr(c, "batch_group", None) if callable(getattr(type(c), "act_batch", None)) else None
+        if key is None:
+            alone.append(i)
+        else:
+            groups.setdefault((type(c), key), []).append(i)
+    together = []
+    for rows in groups.values():
+        if len(rows) > 1:
+            together.append(rows)
+        else:
+            alone += rows
+    return together, sorted(alone)
+
 
 def observe(sim: HerdSim, i: int) -> Observation:
     """The Observation of environment ``i`` of a HerdSim."""
@@ -66,7 +102,7 @@ def run_episodes(episodes: Sequence[EpisodeSpec], make_controller: Callable[[], 
 
 
 def run_batch(episodes: Sequence[EpisodeSpec], controllers: Sequence[Controller], cfg: SimConfig | None = None,
-              record: bool = False) -> tuple[list[EpisodeResult], list[dict]]:
+              record: bool = False, batch_act: bool = True) -> tuple[list[EpisodeResult], list[dict]]:
     """:func:`run_episodes` with the controller of each episode given (``controllers[i]`` runs
     ``episodes[i]``; an episode may appear several times, e.g. once per controller compared).
 
@@ -74,6 +110,9 @@ def run_batch(episodes: Sequence[EpisodeSpec], controllers: Sequence[Controller]
     controller's episodes costs about what one controller's did. Environments are independent
     (the simulator's batch equals its single environments bit for bit), so each result is the
     one its episode gets alone.
+
+    ``batch_act``: controllers with ``act_batch`` act per group in one call (module docstring);
+    False: every controller's ``act`` one by one (the same results, slower for the DQN).
     """
     cfg = cfg or SimConfig()
     if len(controllers) != len(episodes):
@@ -86,7 +125,11 @@ def run_batch(episodes: Sequence[EpisodeSpec], controllers: Sequence[Controller]
     force = np.zeros((sim.batch, 2))
     while not sim.done.all():
         running = np.flatnonzero(~sim.done)
-        for i in running:
+        together, alone = batch_groups(controllers, running) if batch_act else ([], running)
+        for rows in together:
+            group = [controllers[i] for i in rows]
+            force[rows] = type(group[0]).act_batch(group, [observe(sim, i) for i in rows])
+        for i in alone:
             force[i] = controllers[i].act(observe(sim, i))
         sim.step(force)
         if record:  # the same decision-time samples the episode metrics use

@@ -85,7 +85,9 @@ def run_chunk(job: dict) -> list[dict]:
 
     ``job``: ``scenario``, ``options`` (scenario options, e.g. ``{"gaps": 2}``), ``sim``
     (:func:`build_config` keywords), ``seeds``, ``controllers``, ``params`` (per controller) and
-    ``registered`` (run-time registrations to repeat in a worker process)."""
+    ``registered`` (run-time registrations to repeat in a worker process); optional ``batch_act``
+    (default True: controllers that can act on a batch of environments do, e.g. the DQN's one
+    forward pass per decision; False: one ``act`` per episode, the same rows)."""
     from herd_sim.control import run_batch
     from herd_sim.controllers import controller_maker, register
     from herd_sim.episode import make_episode
@@ -101,7 +103,7 @@ def run_chunk(job: dict) -> list[dict]:
     makers = [controller_maker(name, **dict(job["params"].get(name, {}))) for name in names]
     made = [make() for make in makers for _ in episodes]
     t0 = time.perf_counter()
-    results, _ = run_batch(episodes * len(names), made, cfg)
+    results, _ = run_batch(episodes * len(names), made, cfg, batch_act=bool(job.get("batch_act", True)))
     wall = time.perf_counter() - t0
     rows = []
     for k, (r, c) in enumerate(zip(results, made)):
