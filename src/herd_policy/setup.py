@@ -42,7 +42,6 @@ setup(
             # The complex rule's steering target snapped to 64 flock-relative points, tracked (issue 22).
             "snapped-target-complex = herd_policy.expert:snapped_target_complex",
             "snapped-target-complex-group = herd_policy.expert:snapped_target_complex_group",
-            "snapped-target-complex-subgoal = herd_policy.expert:snapped_target_complex_subgoal",
         ],
         "herd.controller_nodes": [
             "dqn = herd_policy.policy_node:PolicyNode",

@@ -106,8 +106,7 @@ class SnappedTargetRule(_ForwardsPlannerField):
         if isinstance(actions, dict):
             actions = steering_actions.SteeringActionParams(**actions)
         self.actions = actions or steering_actions.SteeringActionParams()
-        self.name = (f"snapped-target-{rule.removesuffix('-steering')}" + ("-group" if anchor == "group" else "")
-                     + ("-subgoal" if self.actions.frame == "subgoal" else ""))
+        self.name = f"snapped-target-{rule.removesuffix('-steering')}" + ("-group" if anchor == "group" else "")
         self.last_action: int | None = None
         self.anchor_sheep: np.ndarray | None = None
         self.decisions = 0
@@ -127,36 +126,20 @@ class SnappedTargetRule(_ForwardsPlannerField):
 
     def reset(self, world, cfg, seed: int) -> None:
         self.rule.reset(world, cfg, seed)
-        self.world = world
         self.last_action = None
         self.anchor_sheep = None
         self.decisions = 0
         self.label_changes = 0
 
-    def reference_of(self, obs):
-        """The ``subgoal`` frame's reference: the sub-goal the trainer's view draws for ``obs``
-        (``herd_policy.observation.Observer``, training's planner settings); None in the world frame."""
-        if self.actions.frame != "subgoal":
-            return None
-        from herd_policy.env import EnvConfig
-        from herd_policy.observation import Observer
-        from herd_sim.episode import flock_centre
-
-        sheep = np.asarray(obs.sheep_pos, dtype=np.float64).reshape(1, -1, 2)
-        return Observer(EnvConfig().planner).geodesic([self.world], flock_centre(sheep))[1][0]
-
-    def rule_action(self, obs, reference=None) -> int | None:
+    def rule_action(self, obs) -> int | None:
         """The steering-point action nearest to the rule's target for ``obs`` (advances the rule's
-        memory); None for an unusable observation. ``reference``: the sub-goal frame's reference
-        point when the caller has it (None: :meth:`reference_of`)."""
+        memory); None for an unusable observation."""
         target = self.rule.steering_target(obs)
         if target is None:
             self.last_action = None
             return None
         self.anchor_sheep = self.anchor_of(obs)
-        if reference is None:
-            reference = self.reference_of(obs)
-        action = steering_actions.nearest_action(target, self.anchor_sheep, self.actions, reference)
+        action = steering_actions.nearest_action(target, self.anchor_sheep, self.actions)
         if self.last_action is not None and action != self.last_action:
             self.label_changes += 1
         self.decisions += 1
@@ -169,31 +152,20 @@ class SnappedTargetRule(_ForwardsPlannerField):
         sheep = np.asarray(obs.sheep_pos, dtype=np.float64).reshape(-1, 2)
         return sheep if self.anchor == "flock" else sheep[self.rule.group.members]
 
-    def track(self, obs, action: int, reference=None) -> np.ndarray:
+    def track(self, obs, action: int) -> np.ndarray:
         """The force of steering-point ``action`` for ``obs`` (the rule's tracker), the rings
-        about :meth:`anchor_of` ``obs`` (``reference`` as in :meth:`rule_action`)."""
-        if reference is None:
-            reference = self.reference_of(obs)
-        return self.rule.track(obs, steering_actions.target_of(int(action), self.anchor_of(obs), self.actions,
-                                                               reference))
+        about :meth:`anchor_of` ``obs``."""
+        return self.rule.track(obs, steering_actions.target_of(int(action), self.anchor_of(obs), self.actions))
 
     def act(self, obs) -> np.ndarray:
-        reference = self.reference_of(obs)
-        action = self.rule_action(obs, reference)
-        return np.zeros(2) if action is None else self.track(obs, action, reference)
+        action = self.rule_action(obs)
+        return np.zeros(2) if action is None else self.track(obs, action)
 
 
 def snapped_target_complex(**params) -> SnappedTargetRule:
     """Registry factory ``snapped-target-complex``: the complex rule's steering target snapped to
     the 64 steering-point actions, executed through its tracker (the teacher of issue 22)."""
     return SnappedTargetRule("complex-steering", **params)
-
-
-def snapped_target_complex_subgoal(**params) -> SnappedTargetRule:
-    """Registry factory ``snapped-target-complex-subgoal``: as ``snapped-target-complex`` with
-    the angles measured from the view's sub-goal direction (``SteeringActionParams.frame``)."""
-    return SnappedTargetRule("complex-steering", actions=steering_actions.SteeringActionParams(frame="subgoal"),
-                             **params)
 
 
 def snapped_target_complex_group(**params) -> SnappedTargetRule:

@@ -42,8 +42,7 @@ Views (``--view``):
   (``Observer(centre="flock")``): the frame moves with the flock, as the actions' rings do, and
   the shepherd is drawn where it stands (4 channels).
 
-``--frame subgoal`` measures the actions' angles from the view's sub-goal direction (the
-teacher ``snapped-target-complex-subgoal``). ``--anchor group`` rings the group the rule pushes instead of the whole flock (the teacher
+``--anchor group`` rings the group the rule pushes instead of the whole flock (the teacher
 ``snapped-target-complex-group``); ``--angles`` / ``--radius-offsets`` change the action set
 (the network has one output per action).
 
@@ -96,9 +95,6 @@ class RealizabilityConfig:
     """Decision period in simulation steps (None: the sim config's, 5)."""
     angles: int = 16
     radius_offsets: tuple = (2.5, 6.0, 12.0, 20.0)
-    frame: str = "world"
-    """The actions' angles: ``world`` or ``subgoal`` (from the view's sub-goal direction;
-    ``herd_policy.steering_actions.SteeringActionParams.frame``)."""
     anchor: str = "flock"
     """The teacher's rings about ``flock`` (all sheep, the circle the view draws) or ``group``
     (the group the rule pushes; ``herd_policy.expert.SnappedTargetRule``)."""
@@ -141,7 +137,7 @@ class RealizabilityConfig:
     def actions(self):
         from herd_policy.steering_actions import SteeringActionParams
 
-        return SteeringActionParams(angles=self.angles, radius_offsets=tuple(self.radius_offsets), frame=self.frame)
+        return SteeringActionParams(angles=self.angles, radius_offsets=tuple(self.radius_offsets))
 
     @property
     def in_channels(self) -> int:
@@ -274,9 +270,7 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
         s = sim.state
         obs = [observe(sim, int(i)) for i in running]
         frames, subgoal = views.frames(worlds, s.shepherd_pos[running], s.sheep_pos[running])
-        # the sub-goal frame's reference is the sub-goal this view draws
-        ref = subgoal if actions.frame == "subgoal" else [None] * running.size
-        labels = np.array([teachers[i].rule_action(o, r) for i, o, r in zip(running, obs, ref)], dtype=np.int64)
+        labels = np.array([teachers[i].rule_action(o) for i, o in zip(running, obs)], dtype=np.int64)
         extra = None
         if rc.view == "view+plan":
             extra = np.stack([views.plan_frame(w, s.shepherd_pos[i], s.sheep_pos[i][teachers[i].rule.group.members],
@@ -296,12 +290,11 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
             with torch.inference_mode():
                 chosen = net(torch.from_numpy(live_stack[running])).argmax(dim=1).numpy().astype(np.int64)
         for k, i in enumerate(running):
-            force[i] = teachers[i].track(obs[k], int(chosen[k]), ref[k])
+            force[i] = teachers[i].track(obs[k], int(chosen[k]))
         if record:
             centre = flock_centre(s.sheep_pos[running])
             behind = centre - (subgoal - centre)  # the point opposite the sub-goal
-            view_angle = nearest_action(behind, s.sheep_pos[running], actions,
-                                        subgoal if actions.frame == "subgoal" else None) % actions.angles
+            view_angle = nearest_action(behind, s.sheep_pos[running], actions) % actions.angles
             base = total
             for k, i in enumerate(running):
                 row = base + k
@@ -579,8 +572,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-skip", type=int, default=None, help="decision period in steps (default: the sim config's)")
     p.add_argument("--radius-offsets", default=",".join(str(o) for o in d.radius_offsets),
                    help="px beyond the flock radius, comma separated")
-    p.add_argument("--frame", default=d.frame, choices=("world", "subgoal"),
-                   help="the actions' angles: world-fixed, or from the view's sub-goal direction")
     p.add_argument("--anchor", default=d.anchor, choices=("flock", "group"),
                    help="the teacher's rings about the whole flock or the group the rule pushes")
     p.add_argument("--teacher-param", action="append", default=[], metavar="NAME=VALUE",
@@ -610,7 +601,6 @@ def main(argv: list[str] | None = None) -> int:
             eval_episodes=args.eval_episodes, envs=args.envs, epochs=args.epochs, batch=args.batch, lr=args.lr,
             seed=args.seed, max_steps=args.max_steps, fear=args.fear, frame_skip=args.frame_skip, angles=args.angles,
             radius_offsets=tuple(float(o) for o in args.radius_offsets.split(",") if o.strip()), anchor=args.anchor,
-            frame=args.frame,
             dagger_rounds=args.dagger_rounds, dagger_decisions=args.dagger_decisions, dagger_seed=args.dagger_seed,
             dagger_epochs=args.dagger_epochs, teacher_params=tuple(teacher_params))
         from herd_sim.controllers import make_controller

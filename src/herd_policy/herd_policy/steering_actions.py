@@ -11,8 +11,6 @@ with C and R the flock circle the local view draws (``herd_policy.render.flock_c
 sheep mean and the largest sheep distance to it), so every action point is defined by what the
 view shows. A tracker (the controller ``complex-steering``, found by name) turns the point
 into a force over the decision period, exactly as the complex rule steers to its own point.
-With ``frame="subgoal"`` the angles are measured from the direction C -> the sub-goal the view
-draws (the reference point), so an action means "this far round from the way to go".
 The defaults are the issue's check: 16 angles x 4 rings at R + 2.5 / 6 / 12 / 20 px = 64 actions.
 
 :func:`target_of` maps actions to points, :func:`nearest_action` snaps points to the nearest
@@ -39,15 +37,7 @@ class SteeringActionParams:
     radius_offsets: tuple = (2.5, 6.0, 12.0, 20.0)
     """px beyond the flock radius R of each ring, strictly increasing, > 0."""
     angle_offset_deg: float = 0.0
-    """Angle of direction 0 (0 = +x in the world frame; 0 = towards the reference in the
-    ``subgoal`` frame)."""
-    frame: str = "world"
-    """``world``: direction k at a fixed world angle. ``subgoal``: angles measured from the
-    direction flock centre -> a reference point (the sub-goal the view draws), so direction
-    ``angles // 2`` is the point behind the flock, opposite the sub-goal; every point function
-    then needs the reference."""
-
-    FRAMES = ("world", "subgoal")
+    """World angle of direction 0 (0 = +x)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.angles, int) or isinstance(self.angles, bool) or not 1 <= self.angles <= 360:
@@ -66,8 +56,6 @@ class SteeringActionParams:
         if isinstance(self.angle_offset_deg, bool) or not isinstance(self.angle_offset_deg, (int, float)) \
                 or not math.isfinite(self.angle_offset_deg):
             raise ValueError(f"angle_offset_deg must be a finite number, got {self.angle_offset_deg!r}")
-        if self.frame not in self.FRAMES:
-            raise ValueError(f"frame must be one of {self.FRAMES}, got {self.frame!r}")
 
     @property
     def rings(self) -> int:
@@ -77,13 +65,10 @@ class SteeringActionParams:
     def n_actions(self) -> int:
         return self.angles * self.rings
 
-    def directions(self, heading=None) -> np.ndarray:
-        """``(..., angles, 2)`` unit vectors of the directions, index k, turned by ``heading``
-        (radians, shape ``(...)``; None = 0: ``(angles, 2)``)."""
+    def directions(self) -> np.ndarray:
+        """``(angles, 2)`` unit vectors of the directions, index k."""
         th = np.deg2rad(self.angle_offset_deg) + np.arange(self.angles) * (2.0 * np.pi / self.angles)
-        if heading is not None:
-            th = np.asarray(heading, dtype=np.float64)[..., None] + th
-        return np.stack([np.cos(th), np.sin(th)], axis=-1)
+        return np.stack([np.cos(th), np.sin(th)], axis=1)
 
     def split(self, action) -> tuple[np.ndarray, np.ndarray]:
         """``(ring, angle index)`` arrays of integer actions (ValueError when out of range)."""
@@ -93,42 +78,29 @@ class SteeringActionParams:
         return a // self.angles, a % self.angles
 
 
-def heading_of(centre, reference) -> np.ndarray:
-    """Angle (radians) of reference - centre, ``(...)``; 0 where the two coincide."""
-    d = np.asarray(reference, dtype=np.float64) - np.asarray(centre, dtype=np.float64)
-    return np.arctan2(d[..., 1], d[..., 0])  # arctan2(0, 0) = 0
-
-
-def action_points(sheep_pos, params: SteeringActionParams = SteeringActionParams(), reference=None) -> np.ndarray:
-    """Every action's point: ``(..., n_actions, 2)`` px for sheep ``(..., N, 2)`` (and, in the
-    ``subgoal`` frame, the reference point ``(..., 2)`` px)."""
+def action_points(sheep_pos, params: SteeringActionParams = SteeringActionParams()) -> np.ndarray:
+    """Every action's point: ``(..., n_actions, 2)`` px for sheep ``(..., N, 2)``."""
     centre, radius = flock_circle(sheep_pos)  # (..., 2), (...)
-    if params.frame == "subgoal":
-        if reference is None:
-            raise ValueError("the subgoal frame needs the reference point (the view's sub-goal)")
-        dirs = params.directions(heading_of(centre, reference))  # (..., angles, 2)
-    else:
-        dirs = params.directions()
     dist = radius[..., None] + np.asarray(params.radius_offsets, dtype=np.float64)  # (..., rings)
-    pts = centre[..., None, None, :] + dist[..., :, None, None] * dirs[..., None, :, :]  # (..., rings, angles, 2)
+    pts = centre[..., None, None, :] + dist[..., :, None, None] * params.directions()  # (..., rings, angles, 2)
     return pts.reshape(pts.shape[:-3] + (params.n_actions, 2))
 
 
-def target_of(action, sheep_pos, params: SteeringActionParams = SteeringActionParams(), reference=None) -> np.ndarray:
+def target_of(action, sheep_pos, params: SteeringActionParams = SteeringActionParams()) -> np.ndarray:
     """The point of ``action`` (an int, or ``(B,)`` with sheep ``(B, N, 2)``): ``(2,)`` / ``(B, 2)`` px."""
     a = np.asarray(action)
     params.split(a)  # validates
-    pts = action_points(sheep_pos, params, reference)
+    pts = action_points(sheep_pos, params)
     if a.ndim == 0:
         return pts[..., int(a), :].copy()
     return np.take_along_axis(pts, a.reshape(a.shape + (1, 1)).astype(np.int64), axis=-2)[..., 0, :]
 
 
-def nearest_action(target, sheep_pos, params: SteeringActionParams = SteeringActionParams(), reference=None):
+def nearest_action(target, sheep_pos, params: SteeringActionParams = SteeringActionParams()):
     """Index of the action point nearest to ``target``: an int for ``(2,)`` with sheep ``(N, 2)``,
     ``(B,)`` for ``(B, 2)`` with ``(B, N, 2)``. A target that is an action point gives that action."""
     t = np.asarray(target, dtype=np.float64)
-    pts = action_points(sheep_pos, params, reference)
+    pts = action_points(sheep_pos, params)
     d2 = np.sum((pts - t[..., None, :]) ** 2, axis=-1)
     best = np.argmin(d2, axis=-1)
     return int(best) if best.ndim == 0 else best

@@ -119,16 +119,6 @@ def test_bad_dagger_settings_are_refused():
         RealizabilityConfig(dagger_decisions=0)
 
 
-def test_the_subgoal_frame_runs_end_to_end(tmp_path):
-    out = tmp_path / "subgoal"
-    assert main(TINY + ["--frame", "subgoal", "--eval-episodes", "0", "--out", str(out)]) == 0
-    s = json.loads((out / "summary.json").read_text())
-    assert s["config"]["frame"] == "subgoal"
-    import torch
-
-    assert torch.load(out / "clone.pt", weights_only=False)["actions"]["frame"] == "subgoal"
-
-
 def test_teacher_parameters_reach_the_rule_and_bad_ones_are_refused(tmp_path, capsys):
     rc = RealizabilityConfig(max_steps=40, teacher_params=(("stop_turn", False),))
     cfg = rc.sim_config()

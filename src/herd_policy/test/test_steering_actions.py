@@ -55,51 +55,6 @@ def test_snapping_picks_the_nearest_point():
     assert nearest_action(t, SHEEP, p) == best == 2 * 16 + 1
 
 
-def test_the_subgoal_frame_measures_angles_from_the_reference():
-    world, sub = SteeringActionParams(), SteeringActionParams(frame="subgoal")
-    centre, radius = flock_circle(SHEEP)
-    # a reference straight along +x: the same points as the world frame
-    east = centre + [40.0, 0.0]
-    np.testing.assert_allclose(action_points(SHEEP, sub, east), action_points(SHEEP, world), atol=1e-12)
-    # a reference along +y: every point turned a quarter; direction 8 is behind the flock (-y)
-    north = centre + [0.0, 25.0]
-    np.testing.assert_allclose(target_of(0, SHEEP, sub, north) - centre, [0.0, radius + 2.5], atol=1e-12)
-    np.testing.assert_allclose(target_of(8 + 16, SHEEP, sub, north) - centre, [0.0, -(radius + 6.0)], atol=1e-12)
-    # snapping in the frame returns the action; batched with one reference per environment
-    rng = np.random.default_rng(3)
-    batch = rng.uniform(20, 230, size=(5, 1, 2)) + rng.normal(0, 6, size=(5, 3, 2))
-    refs = rng.uniform(0, 250, size=(5, 2))
-    acts = rng.integers(0, sub.n_actions, size=5)
-    assert nearest_action(target_of(acts, batch, sub, refs), batch, sub, refs).tolist() == acts.tolist()
-    with pytest.raises(ValueError, match="reference"):
-        target_of(0, SHEEP, sub)
-
-
-def test_the_subgoal_frame_teacher_labels_in_the_views_frame():
-    from herd_policy.env import EnvConfig
-    from herd_policy.observation import Observer
-
-    cfg = SimConfig()
-    spec = make_episode("filter-1", 5, cfg)
-    sim = HerdSim([spec], cfg)
-    teacher = make_controller("snapped-target-complex-subgoal")
-    assert teacher.name == "snapped-target-complex-subgoal" and teacher.actions.frame == "subgoal"
-    shadow = make_controller("complex-steering")
-    teacher.reset(spec.scene.world, cfg, spec.seed)
-    shadow.reset(spec.scene.world, cfg, spec.seed)
-    observer = Observer(EnvConfig().planner)
-    for _ in range(20):
-        obs = observe(sim, 0)
-        seen = observer.observe([spec.scene.world], obs.shepherd_pos[None], obs.sheep_pos[None])
-        force = teacher.act(obs)
-        target = shadow.steering_target(obs)
-        ref = seen.subgoal[0]
-        assert teacher.last_action == nearest_action(target, obs.sheep_pos, teacher.actions, ref)
-        np.testing.assert_array_equal(force, shadow.track(obs, target_of(teacher.last_action, obs.sheep_pos,
-                                                                         teacher.actions, ref)))
-        sim.step(force[None])
-
-
 def test_grid_distance_wraps_the_angle():
     dr, dk = grid_distance(np.array([0, 15, 16, 63, 8]), np.array([15, 0, 1, 0, 0]))
     assert dr.tolist() == [0, 0, 1, 3, 0] and dk.tolist() == [1, 1, 1, 1, 8]
@@ -107,8 +62,7 @@ def test_grid_distance_wraps_the_angle():
 
 @pytest.mark.parametrize("bad", [dict(angles=0), dict(angles=2.5), dict(radius_offsets=()),
                                  dict(radius_offsets=(3.0, 2.0)), dict(radius_offsets=(0.0, 2.0)),
-                                 dict(radius_offsets=(1.0, float("inf"))), dict(angle_offset_deg=float("nan")),
-                                 dict(frame="goal")])
+                                 dict(radius_offsets=(1.0, float("inf"))), dict(angle_offset_deg=float("nan"))])
 def test_bad_parameters_raise(bad):
     with pytest.raises(ValueError):
         SteeringActionParams(**bad)
