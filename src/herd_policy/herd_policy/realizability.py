@@ -437,6 +437,17 @@ def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=p
     return net, curve
 
 
+def save_clone(net, rc: RealizabilityConfig, path: Path) -> None:
+    """The clone's network, view and action set (``torch.load``-able; written atomically)."""
+    import torch
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    torch.save({"network": net.config, "state_dict": net.state_dict(), "view": rc.view,
+                "actions": asdict(rc.actions()), "realizability": asdict(rc)}, tmp)
+    tmp.replace(path)
+
+
 def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict:
     """Collect, train, evaluate (module docstring); writes the outputs when ``out`` is given."""
     import torch
@@ -488,6 +499,8 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
         net, more = train_clone(train, heldout, rc, log, net=net, epochs=rc.dagger_epochs, round_=r)
         curve += more
         rounds[-1]["heldout"] = more[-1] if more else {}
+        if out is not None:  # each round's clone, so a long run that is cut off keeps its rounds
+            save_clone(net, rc, out / f"clone_round{r}.pt")
     summary["dagger"] = rounds
     summary["curve"] = curve
     summary["heldout"] = curve[-1] if curve else {}
@@ -510,9 +523,7 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
         log(f"closed loop: {summary['closed_loop'][rc.scenarios[0]]} ... "
             f"on-policy agreement {summary['closed_loop']['on_policy_agreement']}")
     if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        torch.save({"network": net.config, "state_dict": net.state_dict(), "view": rc.view,
-                    "actions": asdict(rc.actions()), "realizability": asdict(rc)}, out / "clone.pt")
+        save_clone(net, rc, out / "clone.pt")
         (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
         if curve:
             with open(out / "curve.csv", "w", newline="") as f:

@@ -98,6 +98,13 @@ def test_dagger_rounds_add_the_clones_states_with_the_teachers_labels(tmp_path):
     assert rows[0] == (0, 96) and rows[1] == (1, 96 + s["dagger"][0]["decisions"])
     assert rows[2] == (2, rows[1][1] + s["dagger"][1]["decisions"])
     assert "dagger round 2" in (out / "summary.md").read_text()
+    # each round's clone is kept; the last round's is the final clone
+    import torch
+
+    last = torch.load(out / "clone_round2.pt", weights_only=False)
+    final = torch.load(out / "clone.pt", weights_only=False)
+    assert (out / "clone_round1.pt").exists() and not list(out.glob("*.tmp"))
+    assert all(torch.equal(last["state_dict"][k], final["state_dict"][k]) for k in final["state_dict"])
 
 
 def test_joined_rollouts_keep_each_rows_stack():
