@@ -29,6 +29,7 @@ from herd_policy.demos import ExpertLabeller, collect_demos, mix
 from herd_policy.dqn import Learner
 from herd_policy.env import HerdVecEnv
 from herd_policy.replay import PrioritizedReplay
+from herd_policy.train import network_config
 from herd_policy.train_config import load_train_config
 
 
@@ -73,16 +74,16 @@ def main() -> None:
                                                                compile=cfg.learner.compile or args.compile))
     torch.set_num_threads(args.threads)
     torch.manual_seed(cfg.seed)
-    learner = Learner(None, cfg.learner)
+    learner = Learner(network_config(cfg), cfg.learner)
     replay = PrioritizedReplay(cfg.replay, rng=0)
     env = HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=cfg.seed)
     demos, labeller, n_demo = None, None, 0
     if cfg.demos.enabled:
         demos = PrioritizedReplay(dataclasses.replace(cfg.replay, capacity=2048), rng=1)
         collect_demos(HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=cfg.seed + 1), cfg.demos.expert, 2048, demos,
-                      log=lambda *_: None)
+                      log=lambda *_: None, expert_params=cfg.demos.expert_params)
         n_demo = int(round(cfg.batch_size * cfg.demos.batch_fraction))
-        labeller = ExpertLabeller(env, cfg.demos.expert) if cfg.demos.label_agent else None
+        labeller = ExpertLabeller(env, cfg.demos.expert, cfg.demos.expert_params) if cfg.demos.label_agent else None
     rng = np.random.default_rng(0)
     print(f"regime {cfg.regime}: {cfg.n_envs} envs, {cfg.sim.n_sheep} sheep, 1 update / {cfg.decisions_per_update} "
           f"decisions, batch {cfg.batch_size}, channels_last={cfg.learner.channels_last}, bf16={cfg.learner.bf16}, "

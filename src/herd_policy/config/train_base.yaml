@@ -28,6 +28,11 @@ env:
   scenarios: [filter-0, filter-1]
   sheep_mode: circle
   frame_stack: 4
+  # The paper's actions (8 force directions) and view (centred on the shepherd); `steering` /
+  # `flock` choose the steering-point actions and the flock-centred view (herd_policy.env).
+  action_space: force
+  view_centre: shepherd
+  steering: {angles: 16, radius_offsets: [2.5, 6.0, 12.0, 20.0], angle_offset_deg: 0.0}
 learner:
   lr: 0.0001
   gamma: 0.99
@@ -64,5 +69,6 @@ demos:
   decisions: 50000
   pretrain_updates: 20000
   batch_fraction: 0.25
+  expert_params: {}
   label_agent: false
   seed_offset: 104729

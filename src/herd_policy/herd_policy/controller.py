@@ -3,7 +3,10 @@
 Each decision it observes through :class:`herd_policy.observation.Observer`, the pipeline the
 training environment uses: sub-goal and local view from the world's 1 px occupancy raster (a
 ``World`` in-process, the ``MapWorld`` of the ``map`` OccupancyGrid behind ROS: the same raster),
-so in-process, ROS and training observations are identical. The frame stack is its own.
+so in-process, ROS and training observations are identical. The frame stack is its own. A model
+of steering-point actions (``meta["env"]["action_space"] == "steering"``) has its chosen point
+executed by the complex rule's tracker (``herd_policy.steering_executor``), as in training; the
+controller still returns a force.
 
 In the node stack (``planner:=node``) the node shell hands it the planner node's geodesic field
 of the episode (:class:`herd_sim.planning.PlannerFieldUser`): it takes the field when the field's
@@ -108,7 +111,14 @@ class DQNController:
         train_env = (meta.get("train") or {}).get("env") or {}
         self.trained_scenarios = tuple(meta["env"].get("scenarios") or train_env.get("scenarios") or ()) or None
         self.actions = meta["actions"]
-        self.observer = Observer(meta["planner"], self.sheep_mode)
+        env = meta["env"]
+        self.observer = Observer(meta["planner"], self.sheep_mode, env.get("view_centre", "shepherd"))
+        self.executor = None
+        if meta.get("steering") is not None:
+            from herd_policy.steering_executor import SteeringExecutor
+
+            self.executor = SteeringExecutor(1, meta["steering"])
+        self.last_action: int | None = None
         self._subgoal = None
         self.last_geodesic = float("inf")
         self.last_frame = None
@@ -125,6 +135,10 @@ class DQNController:
         """Observe ``world`` through the planner node's ``field`` (a herd_sim.planning.PlannerField),
         or through its own planner (None); '' when taken, else why not."""
         self.observer.supply(world, None)
+        if self.executor is not None:  # the tracker routes on the same roadmap
+            why = self.executor.use_planner_field(0, field, world)
+            if why:
+                return f"steering tracker: {why}"
         if field is None:
             return ""
         from herd_planner.field_io import field_from_published, params_differences, params_from_info
@@ -145,6 +159,9 @@ class DQNController:
         self.stack = FrameStack(1, int(self.meta["env"].get("frame_stack", 4)))
         self.rng = np.random.default_rng(np.random.SeedSequence([int(seed), 17]))
         self.fresh = True
+        self.last_action = None
+        if self.executor is not None:
+            self.executor.reset(0, world, cfg, seed)
 
     def observe(self, obs: Observation) -> np.ndarray:
         """Render this decision's frame, push it on the frame stack and return the stack: the
@@ -167,20 +184,23 @@ class DQNController:
             stacked = self.stack.push(frame[None])
         return stacked
 
-    def _decide(self, q: np.ndarray) -> np.ndarray:
-        """The force of Q-values ``q (n_actions,)``: greedy, epsilon and action noise from this
-        controller's RNG."""
+    def _decide(self, q: np.ndarray, obs: Observation) -> np.ndarray:
+        """The force of Q-values ``q (n_actions,)`` for ``obs``: greedy, epsilon and action noise
+        (force actions) from this controller's RNG, or the tracker's force to the chosen point."""
         self.last_q = q
         action = int(np.argmax(q))
         if self.epsilon > 0 and self.rng.random() < self.epsilon:
             action = int(self.rng.integers(len(q)))
+        self.last_action = action
+        if self.executor is not None:
+            return self.executor.force(0, obs, action)
         return action_to_force(np.array([action]), self.rng, self.actions)[0]
 
     def act(self, obs: Observation) -> np.ndarray:
         stacked = self.observe(obs)
         with torch.inference_mode():
             q = self.net(torch.from_numpy(stacked)).numpy()[0]
-        return self._decide(q)
+        return self._decide(q, obs)
 
     # -- herd_sim.control batch protocol ---------------------------------------------------------
     @property
@@ -197,7 +217,7 @@ class DQNController:
         one observation call and one forward pass (see the module docstring)."""
         stacked = cls.observe_batch(controllers, observations)
         qs = cls.q_batch(controllers[0].net, stacked)
-        return np.stack([c._decide(q) for c, q in zip(controllers, qs)])
+        return np.stack([c._decide(q, o) for c, q, o in zip(controllers, qs, observations)])
 
     @staticmethod
     def observe_batch(controllers, observations) -> np.ndarray:

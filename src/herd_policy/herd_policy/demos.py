@@ -21,12 +21,12 @@ DQfD bootstraps the same Q-network from an expert's decisions and keeps learning
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
-from herd_policy.expert import SnappedRule, nearest_action
+from herd_policy.expert import SnappedRule, SnappedTargetRule, nearest_action
 from herd_policy.replay import PrioritizedReplay, ReplayBatch
 from herd_sim.control import observe
 from herd_sim.controllers import make_controller
@@ -37,7 +37,11 @@ class DemoConfig:
     """Demonstration settings of a training regime (units: decisions, learner updates)."""
 
     expert: str | None = None
-    """Rule controller whose snapped decisions are the demonstrations ("complex", "simple"); None = none."""
+    """Rule controller whose snapped decisions are the demonstrations ("complex", "simple"; with
+    steering-point actions a rule with a steering target, "complex-steering"); None = none."""
+    expert_params: dict = field(default_factory=dict)
+    """Parameters of the expert's rule (``{stop_turn: false}``: the memoryless complex rule that a
+    clone can copy, docs/results/realizability_steering.md)."""
     decisions: int = 50_000
     """Demonstration transitions collected once, at the start of the run."""
     pretrain_updates: int = 20_000
@@ -57,9 +61,11 @@ class DemoConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"demos.{name} must be a non-negative integer, got {v!r}")
+        if not isinstance(self.expert_params, dict):
+            raise ValueError(f"demos.expert_params must be a mapping, got {self.expert_params!r}")
         if self.expert is not None:
             try:
-                make_controller(self.expert)
+                make_controller(self.expert, **self.expert_params)
             except (KeyError, TypeError, ValueError) as err:
                 raise ValueError(f"demos.expert {self.expert!r}: {err}") from err
         if self.expert is not None and self.decisions < 1:
@@ -73,11 +79,18 @@ class DemoConfig:
 
 
 class ExpertLabeller:
-    """One snapped expert per environment of a HerdVecEnv, following the learner's episodes."""
+    """One snapped expert per environment of a HerdVecEnv, following the learner's episodes: the
+    rule snapped to the 8 force directions (:class:`~herd_policy.expert.SnappedRule`), or, in an
+    environment of steering-point actions, its steering target snapped to the nearest point
+    (:class:`~herd_policy.expert.SnappedTargetRule`, the env's action set)."""
 
-    def __init__(self, env, expert: str):
+    def __init__(self, env, expert: str, expert_params: dict | None = None):
         self.env = env
-        self.experts = [SnappedRule(expert) for _ in range(env.n)]
+        params = dict(expert_params or {})
+        if getattr(env.cfg, "action_space", "force") == "steering":
+            self.experts = [SnappedTargetRule(expert, actions=env.cfg.steering, **params) for _ in range(env.n)]
+        else:
+            self.experts = [SnappedRule(expert, **params) for _ in range(env.n)]
         for i in range(env.n):
             self.start(i)
 
@@ -87,23 +100,26 @@ class ExpertLabeller:
         self.experts[i].reset(spec.scene.world, self.env.sim_cfg, spec.seed)
 
     def labels(self) -> np.ndarray:
-        """The experts' actions ``(B,)`` for the environments' current states."""
-        return np.array([e.rule_action(observe(self.env.sim, i)) for i, e in enumerate(self.experts)], dtype=np.int64)
+        """The experts' actions ``(B,)`` for the environments' current states (-1 where an
+        expert has none: an unusable observation)."""
+        out = [e.rule_action(observe(self.env.sim, i)) for i, e in enumerate(self.experts)]
+        return np.array([-1 if a is None else a for a in out], dtype=np.int64)
 
 
-def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, log=print) -> dict:
+def collect_demos(env, expert: str, decisions: int, replay: PrioritizedReplay, log=print,
+                  expert_params: dict | None = None) -> dict:
     """Run ``env`` (a HerdVecEnv) with one snapped ``expert`` per environment until ``decisions``
     transitions are stored in ``replay``; returns counts of the finished episodes' statuses.
 
     Each expert is reset on its environment's episode (world, config, seed) whenever it starts.
     """
-    experts = ExpertLabeller(env, expert)
+    experts = ExpertLabeller(env, expert, expert_params)
     obs = env.observation()
     statuses: dict[str, int] = {}
     stored = 0
     next_log = 10_000
     while stored < decisions:
-        actions = experts.labels()
+        actions = np.maximum(experts.labels(), 0)  # no label (unusable observation): action 0
         next_obs, reward, terminated, truncated, infos = env.step(actions)
         stored_next = next_obs.copy()
         for i, info in enumerate(infos):

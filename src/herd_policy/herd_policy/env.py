@@ -6,8 +6,13 @@ Spec (one environment; :class:`HerdVecEnv` runs B of them in one batched simulat
   sub-goals and geodesic distances come from ``herd_policy.observation.Observer``, which the
   deployed DQN controller uses too: planned and drawn on the world's 1 px occupancy raster (the
   ``map`` topic's), never on the exact obstacle geometry, so training sees what deployment sees;
-- action: ``Discrete(8)``, a force of fixed magnitude in one of 8 directions with clipped
-  Gaussian angle noise (``herd_policy.actions``), held for ``frame_skip`` simulation steps;
+- action (``EnvConfig.action_space``): ``force`` (the paper's): ``Discrete(8)``, a force of fixed
+  magnitude in one of 8 directions with clipped Gaussian angle noise (``herd_policy.actions``),
+  held for ``frame_skip`` simulation steps; ``steering``: ``Discrete(angles x rings)``, a point on
+  a ring about the flock circle (``herd_policy.steering_actions``) that the complex rule's tracker
+  steers to (``herd_policy.steering_executor``), its force held for the decision;
+- view centre (``EnvConfig.view_centre``): the shepherd (the paper's local view) or the flock
+  centre (the frame then moves with the steering points: docs/results/realizability_steering.md);
 - reward: Algorithm 1 of the paper (projection reward toward the sub-goal + geodesic path reward)
   plus violation penalties and the goal reward (``herd_policy.reward``);
 - terminated: all sheep in the goal, or a violation (training runs with ``violations`` on; with
@@ -31,6 +36,8 @@ from herd_policy.actions import N_ACTIONS, ActionParams, action_to_force
 from herd_policy.observation import Observer
 from herd_policy.render import FRAME, SHEEP_MODES, FrameStack
 from herd_policy.reward import RewardParams, decision_reward, moving_reward, threshold_penalties
+from herd_policy.steering_actions import SteeringActionParams
+from herd_sim.control import observe
 from herd_sim.episode import HerdSim, flock_centre, make_episode
 from herd_sim.params import SimConfig
 
@@ -48,12 +55,32 @@ class EnvConfig:
     actions: ActionParams = field(default_factory=ActionParams)
     planner: PlannerParams = field(default_factory=PlannerParams)
     frame_stack: int = 4
+    action_space: str = "force"
+    """``force``: 8 force directions (``actions``, the paper's); ``steering``: the steering points
+    of ``steering``, executed by the complex rule's tracker."""
+    steering: SteeringActionParams = field(default_factory=SteeringActionParams)
+    """The steering-point action set (``action_space: steering`` only)."""
+    view_centre: str = "shepherd"
+    """What the local view is centred on: ``shepherd`` (the paper's) or ``flock``."""
+
+    ACTION_SPACES = ("force", "steering")
 
     def __post_init__(self):
         if self.sheep_mode not in SHEEP_MODES:
             raise ValueError(f"sheep_mode must be one of {SHEEP_MODES}, got {self.sheep_mode!r}")
         if not self.scenarios:
             raise ValueError("scenarios must name at least one scenario kind")
+        if self.action_space not in self.ACTION_SPACES:
+            raise ValueError(f"action_space must be one of {self.ACTION_SPACES}, got {self.action_space!r}")
+        if self.view_centre not in Observer.CENTRES:
+            raise ValueError(f"view_centre must be one of {Observer.CENTRES}, got {self.view_centre!r}")
+        if not isinstance(self.steering, SteeringActionParams):
+            raise ValueError(f"steering must be SteeringActionParams, got {type(self.steering).__name__}")
+
+    @property
+    def n_actions(self) -> int:
+        """Size of the discrete action set."""
+        return self.steering.n_actions if self.action_space == "steering" else N_ACTIONS
 
 
 class HerdVecEnv:
@@ -71,12 +98,19 @@ class HerdVecEnv:
         self.sim_cfg = sim
         self.cfg = env or EnvConfig()
         self.reward_params = self.cfg.reward  # the violation thresholds: sim.episode
-        self.observer = Observer(self.cfg.planner, self.cfg.sheep_mode)
+        self.observer = Observer(self.cfg.planner, self.cfg.sheep_mode, self.cfg.view_centre)
         self.rng = np.random.default_rng(np.random.SeedSequence([seed, 11]))
         self._episode_seeds = np.random.SeedSequence([seed, 13])
         self.episode_counter = 0
         specs = [self._next_episode() for _ in range(n_envs)]
         self.sim = HerdSim(specs, sim)
+        self.executor = None
+        if self.cfg.action_space == "steering":
+            from herd_policy.steering_executor import SteeringExecutor
+
+            self.executor = SteeringExecutor(n_envs, self.cfg.steering)
+            for i in range(n_envs):
+                self._start_tracker(i)
         self.stack = FrameStack(n_envs, self.cfg.frame_stack)
         self.returns = np.zeros(n_envs)
         self._refresh_geodesic(np.arange(n_envs))
@@ -88,6 +122,20 @@ class HerdVecEnv:
         seed = int(np.random.default_rng(self._episode_seeds.spawn(1)[0]).integers(2**31))
         self.episode_counter += 1
         return make_episode(kind, seed, self.sim_cfg)
+
+    def _start_tracker(self, i: int) -> None:
+        spec = self.sim.episodes[i]
+        self.executor.reset(i, spec.scene.world, self.sim_cfg, spec.seed)
+
+    @property
+    def n_actions(self) -> int:
+        return self.cfg.n_actions
+
+    def forces(self, actions: np.ndarray) -> np.ndarray:
+        """The forces ``(B, 2)`` that ``actions (B,)`` apply this decision."""
+        if self.executor is None:
+            return action_to_force(actions, self.rng, self.cfg.actions)
+        return self.executor.forces([observe(self.sim, i) for i in range(self.n)], actions)
 
     def _worlds(self, idx):
         return [self.sim.episodes[i].scene.world for i in idx]
@@ -111,11 +159,12 @@ class HerdVecEnv:
     def step(self, actions: np.ndarray):
         """Apply ``actions (B,)``; returns obs, reward, terminated, truncated, infos (list of dict)."""
         actions = np.asarray(actions)
-        if actions.shape != (self.n,) or np.any((actions < 0) | (actions >= N_ACTIONS)):
-            raise ValueError(f"actions must be {self.n} integers in 0..{N_ACTIONS - 1}, got {actions!r}")
+        n_actions = self.n_actions
+        if actions.shape != (self.n,) or np.any((actions < 0) | (actions >= n_actions)):
+            raise ValueError(f"actions must be {self.n} integers in 0..{n_actions - 1}, got {actions!r}")
         old_centre = flock_centre(self.sim.state.sheep_pos)
         old_geo, old_sub = self.geo.copy(), self.subgoal.copy()
-        self.sim.step(action_to_force(actions, self.rng, self.cfg.actions))
+        self.sim.step(self.forces(actions))
         all_idx = np.arange(self.n)
         self._refresh_geodesic(all_idx)
         s = self.sim.state
@@ -152,6 +201,8 @@ class HerdVecEnv:
                 "return": float(self.returns[i]), "status": r.status, "steps": r.steps, "scenario": r.scenario,
                 "seed": r.seed, "shepherd_path_m": r.shepherd_path_m}}
             self.sim.replace(int(i), self._next_episode())
+            if self.executor is not None:
+                self._start_tracker(int(i))
             self.returns[i] = 0.0
         if finished.size:
             self._refresh_geodesic(finished)
@@ -169,7 +220,7 @@ class HerdEnv(gym.Env):
         self.sim_cfg = sim or SimConfig().replace(episode={"violations": True})
         self.env_cfg = env or EnvConfig()
         self.observation_space = gym.spaces.Box(0, 255, (self.env_cfg.frame_stack, FRAME, FRAME), np.uint8)
-        self.action_space = gym.spaces.Discrete(N_ACTIONS)
+        self.action_space = gym.spaces.Discrete(self.env_cfg.n_actions)
         self._vec: HerdVecEnv | None = None
 
     def reset(self, *, seed: int | None = None, options=None):

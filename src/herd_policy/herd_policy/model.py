@@ -2,8 +2,10 @@
 
 A model file (``torch.save`` of a dict, loaded with ``weights_only=True``) carries:
 ``format`` (MODEL_FORMAT), ``network`` (QNetwork constructor config), ``weights``,
-``env`` (the observation/action settings the policy was trained with: sheep_mode, action
-params, planner params), ``train`` (the full training config), ``config_hash``, ``decisions``.
+``env`` (the observation/action settings the policy was trained with: sheep_mode, frame stack,
+view centre, action space with its force or steering-point parameters, planner params; files
+written before the steering-point actions have no ``action_space`` and are read as the force
+actions and the shepherd-centred view), ``train`` (the full training config), ``config_hash``, ``decisions``.
 The policy node and the evaluator rebuild the network from the file alone.
 
 An *ensemble* model file (:func:`save_ensemble`) has ``members`` (a list of weight dicts of the
@@ -21,6 +23,7 @@ import torch
 from herd_planner.params import PlannerParams
 from herd_policy.actions import ActionParams
 from herd_policy.network import QEnsemble, QNetwork
+from herd_policy.steering_actions import SteeringActionParams
 
 MODEL_FORMAT = "herd-dqn-v1"
 
@@ -38,15 +41,44 @@ def _write(path: Path, blob: dict) -> Path:
     return path
 
 
+OBSERVATION_KEYS = ("sheep_mode", "frame_stack", "view_centre", "action_space", "steering")
+"""The ``env`` entries a network's inputs and outputs mean something under: a model fine-tuned
+from another must agree on all of them."""
+
+
+def env_meta(env_cfg) -> dict:
+    """The ``env`` entry of a model file for an ``herd_policy.env.EnvConfig`` (plain data)."""
+    steering = env_cfg.action_space == "steering"
+    return {"sheep_mode": env_cfg.sheep_mode, "frame_stack": env_cfg.frame_stack,
+            "scenarios": list(env_cfg.scenarios), "view_centre": env_cfg.view_centre,
+            "action_space": env_cfg.action_space,
+            "steering": ({**dataclasses.asdict(env_cfg.steering),
+                          "radius_offsets": list(env_cfg.steering.radius_offsets)} if steering else None),
+            "actions": dataclasses.asdict(env_cfg.actions), "planner": dataclasses.asdict(env_cfg.planner)}
+
+
+def meta_objects(env: dict) -> dict:
+    """The parameter objects of a model's ``env`` entry: ``actions`` (ActionParams), ``planner``
+    (PlannerParams), ``steering`` (SteeringActionParams, None for force actions); ``env`` itself
+    with the defaults of older files filled in."""
+    env = dict(env)
+    env.setdefault("view_centre", "shepherd")
+    env.setdefault("action_space", "force")
+    env.setdefault("steering", None)
+    steering = env["steering"]
+    if env["action_space"] == "steering":
+        steering = SteeringActionParams(**{**steering, "radius_offsets": tuple(steering["radius_offsets"])})
+    return {"env": env, "actions": ActionParams(**env["actions"]), "planner": PlannerParams(**env["planner"]),
+            "steering": steering if env["action_space"] == "steering" else None}
+
+
 def save_model(path, network: QNetwork, env_cfg, train: dict, config_hash: str, decisions: int) -> Path:
     path = Path(path)
     blob = {
         "format": MODEL_FORMAT,
         "network": dict(network.config),
         "weights": {k: v.detach().cpu().contiguous() for k, v in network.state_dict().items()},
-        "env": {"sheep_mode": env_cfg.sheep_mode, "frame_stack": env_cfg.frame_stack,
-                "scenarios": list(env_cfg.scenarios),
-                "actions": dataclasses.asdict(env_cfg.actions), "planner": dataclasses.asdict(env_cfg.planner)},
+        "env": env_meta(env_cfg),
         "train": train,
         "config_hash": config_hash,
         "decisions": int(decisions),
@@ -124,8 +156,14 @@ def load_model(path) -> tuple[QNetwork | QEnsemble, dict]:
         raise ModelError(f"model file {path} does not match its network config: {err}") from err
     net.eval()
     meta = {k: v for k, v in blob.items() if k not in ("weights", "members")}
-    meta["actions"] = ActionParams(**blob["env"]["actions"])
-    meta["planner"] = PlannerParams(**blob["env"]["planner"])
+    try:
+        meta.update(meta_objects(blob["env"]))
+    except (KeyError, TypeError, ValueError) as err:
+        raise ModelError(f"model file {path} has unusable env settings: {err}") from err
+    n_actions = meta["steering"].n_actions if meta["steering"] is not None else 8
+    if int(getattr(net, "config", {}).get("n_actions", n_actions)) != n_actions:
+        raise ModelError(f"model file {path}: the network has {net.config['n_actions']} outputs, its "
+                         f"{meta['env']['action_space']} action space {n_actions}")
     return net, meta
 
 

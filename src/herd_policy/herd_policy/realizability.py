@@ -448,6 +448,42 @@ def save_clone(net, rc: RealizabilityConfig, path: Path) -> None:
     tmp.replace(path)
 
 
+def export_model(clone_path, model_path) -> Path:
+    """A herd model file (``herd_policy.model``) of a clone: its network, with the steering-point
+    actions and the view it was trained on, so that the DQN controller, ``evaluate`` and the
+    policy node run it and ``train --init-model`` fine-tunes it. Only clones of the product's
+    views (``view``, ``flock-view``) with rings about the whole flock can be exported."""
+    import hashlib
+
+    import torch
+
+    from herd_policy.env import EnvConfig
+    from herd_policy.model import save_model
+    from herd_policy.network import QNetwork
+    from herd_policy.steering_actions import SteeringActionParams
+
+    clone_path = Path(clone_path)
+    try:
+        blob = torch.load(clone_path, map_location="cpu", weights_only=False)
+        rc = dict(blob["realizability"])
+        net = QNetwork.from_config(blob["network"])
+        net.load_state_dict(blob["state_dict"])
+    except Exception as err:  # a missing, truncated or foreign file
+        raise ValueError(f"{clone_path} is not a readable clone file: {err}") from err
+    if rc["view"] not in ("view", "flock-view") or rc.get("anchor", "flock") != "flock":
+        raise ValueError(f"{clone_path}: a clone of view {rc['view']!r} with anchor {rc.get('anchor')!r} has no "
+                         "model form (the product has the views 'view' and 'flock-view', rings about the flock)")
+    env = EnvConfig(scenarios=tuple(rc["scenarios"]), action_space="steering",
+                    steering=SteeringActionParams(angles=int(rc["angles"]),
+                                                  radius_offsets=tuple(float(o) for o in rc["radius_offsets"])),
+                    view_centre="flock" if rc["view"] == "flock-view" else "shepherd")
+    digest = hashlib.sha256(clone_path.read_bytes()).hexdigest()[:16]
+    rounds = int(rc.get("dagger_rounds", 0))
+    decisions = int(rc["train_decisions"]) + rounds * int(rc.get("dagger_decisions", 0))
+    return save_model(model_path, net, env, {"realizability": rc, "clone_file": clone_path.name,
+                                             "clone_sha256_16": digest}, digest, decisions)
+
+
 def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict:
     """Collect, train, evaluate (module docstring); writes the outputs when ``out`` is given."""
     import torch
@@ -524,6 +560,8 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
             f"on-policy agreement {summary['closed_loop']['on_policy_agreement']}")
     if out is not None:
         save_clone(net, rc, out / "clone.pt")
+        if rc.view in ("view", "flock-view") and rc.anchor == "flock":
+            export_model(out / "clone.pt", out / "model.pt")
         (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
         if curve:
             with open(out / "curve.csv", "w", newline="") as f:
@@ -588,6 +626,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--teacher-param", action="append", default=[], metavar="NAME=VALUE",
                    help="a parameter of the teacher's rule (YAML value), e.g. stop_turn=false; repeatable")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--export", nargs=2, metavar=("CLONE", "MODEL"), default=None,
+                   help="write the herd model file MODEL of clone file CLONE (clone.pt, clone_roundN.pt) and stop")
     return p
 
 
@@ -596,6 +636,13 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(max(1, args.threads))
+    if args.export:
+        try:
+            print(f"wrote {export_model(*args.export)}")
+        except ValueError as err:
+            print(f"realizability: error: {err}", file=sys.stderr)
+            return 2
+        return 0
     try:
         import yaml
 

@@ -40,7 +40,7 @@ from herd_policy.controller import DQNController
 from herd_policy.demos import ExpertLabeller, collect_demos, expert_agreement, mix
 from herd_policy.dqn import Learner
 from herd_policy.env import HerdVecEnv
-from herd_policy.model import ModelError, load_model, resolve_model_path, save_model
+from herd_policy.model import OBSERVATION_KEYS, ModelError, env_meta, load_model, meta_objects, resolve_model_path, save_model
 from herd_policy.network import QNetwork
 from herd_policy.replay import PrioritizedReplay
 from herd_policy.train_config import Recipe, TrainConfig, load_recipe, load_train_config
@@ -140,8 +140,13 @@ def snapshot_path(run: Path, decisions: int) -> Path:
 
 
 def model_meta(cfg: TrainConfig, network: QNetwork) -> dict:
-    return {"env": {"sheep_mode": cfg.env.sheep_mode, "frame_stack": cfg.env.frame_stack},
-            "actions": cfg.env.actions, "planner": cfg.env.planner, "network": network.config}
+    """What a model file of this run would carry, for the in-process greedy evaluations."""
+    return {**meta_objects(env_meta(cfg.env)), "network": network.config}
+
+
+def network_config(cfg: TrainConfig) -> dict:
+    """The Q-network's constructor config: one output per action of the regime's action space."""
+    return {"n_actions": cfg.env.n_actions}
 
 
 def _read_csv(path: Path) -> list[dict]:
@@ -195,7 +200,7 @@ def _collect(cfg: TrainConfig, log) -> PrioritizedReplay:
     demos = PrioritizedReplay(_demo_replay_config(cfg), rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 29])))
     t0 = time.monotonic()
     env = HerdVecEnv(cfg.n_envs, cfg.sim, cfg.env, seed=cfg.seed + cfg.demos.seed_offset)
-    statuses = collect_demos(env, cfg.demos.expert, cfg.demos.decisions, demos, log)
+    statuses = collect_demos(env, cfg.demos.expert, cfg.demos.decisions, demos, log, cfg.demos.expert_params)
     log(f"  {len(demos):,} demonstrations of snapped '{cfg.demos.expert}' in {time.monotonic() - t0:.0f} s; "
         f"finished episodes: {statuses}")
     return demos
@@ -209,9 +214,11 @@ def _initialise_from(learner: Learner, cfg: TrainConfig, log) -> None:
     if dict(net.config) != dict(learner.online.config):
         raise ModelError(f"init_model {path}: network {dict(net.config)} differs from the regime's "
                          f"{dict(learner.online.config)}")
-    if meta["env"]["sheep_mode"] != cfg.env.sheep_mode or meta["env"]["frame_stack"] != cfg.env.frame_stack:
-        raise ModelError(f"init_model {path}: trained on sheep_mode {meta['env']['sheep_mode']!r}, frame stack "
-                         f"{meta['env']['frame_stack']}; the regime uses {cfg.env.sheep_mode!r}, {cfg.env.frame_stack}")
+    ours = meta_objects(env_meta(cfg.env))["env"]
+    differ = {k: (meta["env"].get(k), ours[k]) for k in OBSERVATION_KEYS if meta["env"].get(k) != ours[k]}
+    if differ:
+        raise ModelError(f"init_model {path}: trained on other observations or actions than the regime's: "
+                         + ", ".join(f"{k} {a!r} (model) vs {b!r} (regime)" for k, (a, b) in differ.items()))
     learner.online.load_state_dict(net.state_dict())
     learner.sync_target()
     log(f"  initialised from {path} ({meta.get('decisions', 0):,} decisions, config {meta.get('config_hash')})")
@@ -222,7 +229,7 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
     run = Path(runs) / cfg.run_name
     run.mkdir(parents=True, exist_ok=True)
     cfg_file = run / "config.yaml"
-    learner = Learner(None, cfg.learner)
+    learner = Learner(network_config(cfg), cfg.learner)
     replay = PrioritizedReplay(cfg.replay, rng=np.random.default_rng(np.random.SeedSequence([cfg.seed, 3])))
     demos: PrioritizedReplay | None = None
     act_rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 5]))
@@ -329,7 +336,8 @@ def train(cfg: TrainConfig, runs: Path, resume: bool = True, log=print) -> Path:
         if train_csv.tell() == 0:
             train_log.writerow(["decisions", "episode", "scenario", "seed", "status", "steps", "return", "epsilon"])
         n_demo = int(round(cfg.batch_size * cfg.demos.batch_fraction)) if cfg.demos.enabled else 0
-        labeller = ExpertLabeller(env, cfg.demos.expert) if cfg.demos.enabled and cfg.demos.label_agent else None
+        labeller = (ExpertLabeller(env, cfg.demos.expert, cfg.demos.expert_params)
+                    if cfg.demos.enabled and cfg.demos.label_agent else None)
         obs = env.observation()
         t_loop = time.monotonic()
         last_print = t_loop

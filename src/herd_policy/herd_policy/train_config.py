@@ -27,6 +27,7 @@ from herd_policy.dqn import EpsilonSchedule, LearnerConfig
 from herd_policy.env import EnvConfig
 from herd_policy.replay import ReplayConfig
 from herd_policy.reward import RewardParams
+from herd_policy.steering_actions import SteeringActionParams
 from herd_sim.config_io import dataclass_from_mapping, read_yaml
 from herd_sim.params import SimConfig, config_from_dict, config_to_dict
 
@@ -125,6 +126,8 @@ class TrainConfig:
 def _section(cls, data, where):
     if cls is ReplayConfig and isinstance(data, dict) and "frame_shape" in data:
         data = dict(data, frame_shape=tuple(data["frame_shape"]))  # YAML has no tuples
+    if cls is SteeringActionParams and isinstance(data, dict) and isinstance(data.get("radius_offsets"), list):
+        data = dict(data, radius_offsets=tuple(data["radius_offsets"]))
     return dataclass_from_mapping(cls, data, where)
 
 
@@ -134,7 +137,8 @@ def env_from_mapping(env: dict | None) -> EnvConfig:
     env_kwargs = {}
     if "scenarios" in env:
         env_kwargs["scenarios"] = tuple(env.pop("scenarios"))
-    for key, cls in (("reward", RewardParams), ("actions", ActionParams), ("planner", PlannerParams)):
+    for key, cls in (("reward", RewardParams), ("actions", ActionParams), ("planner", PlannerParams),
+                     ("steering", SteeringActionParams)):
         if key in env:
             env_kwargs[key] = _section(cls, env.pop(key), f"env.{key}")
     env_kwargs.update(env)

@@ -81,6 +81,38 @@ def test_dqfd_run_collects_pretrains_mixes_and_resumes(tmp_path):
         train(config_from_mapping({**dqfd, "total_decisions": 256}), tmp_path, log=lambda *_: None)
 
 
+def test_a_steering_run_learns_points_from_the_memoryless_teacher_and_ships_them(tmp_path):
+    """The steering regime's pipeline on a tiny budget: demonstrations of the snapped memoryless
+    complex rule, pre-training, DAgger-labelled acting, resume, and a model file that the DQN
+    controller runs with the same actions and view."""
+    steer = {**TINY, "regime": "smoke-steering", "total_decisions": 128,
+             "env": {"action_space": "steering", "view_centre": "flock"},
+             "demos": {"expert": "complex-steering", "expert_params": {"stop_turn": False}, "decisions": 48,
+                       "pretrain_updates": 6, "label_agent": True},
+             "learner": {"target_sync": 20, "margin_weight": 10.0}}
+    cfg = config_from_mapping(steer)
+    assert cfg.env.n_actions == 64
+    assert cfg.hash() != config_from_mapping({**steer, "demos": {**steer["demos"], "expert_params": {}}}).hash()
+    run = train(cfg, tmp_path, log=lambda *_: None)
+    from herd_policy.replay import PrioritizedReplay
+
+    demos, agent = PrioritizedReplay.load(run / "demos.npz"), PrioritizedReplay.load(run / "replay.npz")
+    for buf, n in ((demos, 48), (agent, 128)):
+        assert buf.added == n and (buf.action[:n] < 64).all() and (buf.label[:n] >= 0).all() and (buf.label[:n] < 64).all()
+    assert len(set(demos.action[:48].tolist())) > 1  # the teacher's points, not one constant
+    train(config_from_mapping({**steer, "total_decisions": 192}), tmp_path, log=lambda *_: None)
+    net, meta = load_model(run / "model.pt")
+    assert meta["decisions"] == 192 and net.config["n_actions"] == 64
+    assert meta["env"]["action_space"] == "steering" and meta["env"]["view_centre"] == "flock"
+    assert meta["steering"] == cfg.env.steering
+    sim = SimConfig().replace(episode={"max_steps": 50})
+    ctl = DQNController(str(run / "model.pt"))
+    results, _ = run_episodes([make_episode("filter-1", 3, sim)], lambda: ctl, sim)
+    assert results[0].steps == 50 and 0 <= ctl.last_action < 64
+    with pytest.raises(ValueError, match="complex-steering.*no_such_param"):
+        config_from_mapping({**steer, "demos": {**steer["demos"], "expert_params": {"no_such_param": 1}}})
+
+
 def test_resuming_with_a_different_config_is_refused(tmp_path):
     train(config_from_mapping({**TINY, "total_decisions": 64, "eval_every": 0}), tmp_path, log=lambda *_: None)
     other = config_from_mapping({**TINY, "total_decisions": 128, "eval_every": 0, "learner": {"lr": 3e-4}})
@@ -140,7 +172,7 @@ def test_shipped_regimes_load_and_unknown_keys_are_refused(tmp_path):
         config_from_mapping({"demos": {"expert": "no-such-rule"}})
     # Options of removed regimes are unknown keys now, not silently ignored.
     for section, key in (("replay", "n_step"), ("learner", "td_weight"), ("learner", "margin"),
-                         ("demos", "intervene"), ("demos", "expert_params")):
+                         ("demos", "intervene")):
         with pytest.raises(ValueError, match=key):
             config_from_mapping({section: {key: 1}})
     bad = tmp_path / "bad.yaml"
