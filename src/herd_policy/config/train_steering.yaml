@@ -12,6 +12,7 @@
 # Units: decisions (one action of one environment, 5 steps).
 extends: filter-dqfd-bf16
 regime: steering
+total_decisions: 1000000  # the budget: ~2 h of acting and learning at ~150 decisions/s on 2 cores (base 2 M)
 eval_every: 50000     # a greedy evaluation of 2 x 16 episodes costs ~1-2 min here (filter-dqfd: 25,000)
 sim:
   episode:
