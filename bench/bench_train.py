@@ -4,6 +4,7 @@
     python bench/bench_train.py --regime filter-dqfd     # + expert labels and mixed demo batches
     python bench/bench_train.py --bf16                   # bf16 autocast in the update (not validated)
     python bench/bench_train.py --compile --bf16         # + torch.compile of the update (~30 s first call)
+    python bench/bench_train.py --regime steering        # steering points: + the complex rule's tracker
 
 The loop is train.py's (act -> [expert labels] -> env step -> replay add -> one update per
 ``decisions_per_update`` decisions: sample [+ demos], update, priorities), with the paper's
@@ -93,6 +94,8 @@ def main() -> None:
     clock = Clock()
     clock.wrap(env.sim, "step", "simulator")
     clock.wrap(env, "_render", "render")
+    if env.executor is not None:  # steering-point actions: the tracker's share of the env step
+        clock.wrap(env, "forces", "steering tracker")
     obs = env.observation()
 
     def decide(learn: bool) -> None:
@@ -142,7 +145,7 @@ def main() -> None:
     decisions = steps * cfg.n_envs
     updates = steps * (cfg.n_envs // cfg.decisions_per_update)
     parts = dict(clock.total)
-    parts["env step"] -= parts["simulator"] + parts["render"]
+    parts["env step"] -= parts["simulator"] + parts["render"] + parts.get("steering tracker", 0.0)
     parts["env step (reward, planner, stack)"] = parts.pop("env step")
     print(f"{decisions:,} decisions, {updates:,} updates in {wall:.1f} s: {decisions / wall:6.1f} decisions/s")
     for name, t in sorted(parts.items(), key=lambda kv: -kv[1]):

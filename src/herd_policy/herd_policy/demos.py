@@ -88,6 +88,9 @@ class ExpertLabeller:
         self.env = env
         params = dict(expert_params or {})
         if getattr(env.cfg, "action_space", "force") == "steering":
+            from herd_policy.steering_executor import check_plan_only
+
+            check_plan_only(params, f"expert {expert!r}")
             self.experts = [SnappedTargetRule(expert, actions=env.cfg.steering, **params) for _ in range(env.n)]
         else:
             self.experts = [SnappedRule(expert, **params) for _ in range(env.n)]

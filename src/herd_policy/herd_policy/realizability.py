@@ -470,6 +470,9 @@ def export_model(clone_path, model_path) -> Path:
         net.load_state_dict(blob["state_dict"])
     except Exception as err:  # a missing, truncated or foreign file
         raise ValueError(f"{clone_path} is not a readable clone file: {err}") from err
+    from herd_policy.steering_executor import check_plan_only
+
+    check_plan_only(dict(rc.get("teacher_params") or ()), f"{clone_path}: teacher parameters")
     if rc["view"] not in ("view", "flock-view") or rc.get("anchor", "flock") != "flock":
         raise ValueError(f"{clone_path}: a clone of view {rc['view']!r} with anchor {rc.get('anchor')!r} has no "
                          "model form (the product has the views 'view' and 'flock-view', rings about the flock)")
@@ -560,8 +563,11 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
             f"on-policy agreement {summary['closed_loop']['on_policy_agreement']}")
     if out is not None:
         save_clone(net, rc, out / "clone.pt")
-        if rc.view in ("view", "flock-view") and rc.anchor == "flock":
-            export_model(out / "clone.pt", out / "model.pt")
+        from herd_policy.steering_executor import PLAN_ONLY_PREFIX
+
+        if rc.view in ("view", "flock-view") and rc.anchor == "flock" and all(
+                str(k).startswith(PLAN_ONLY_PREFIX) for k, _ in rc.teacher_params):
+            export_model(out / "clone.pt", out / "model.pt")  # the clone as the product would run it
         (out / "summary.json").write_text(json.dumps(summary, indent=1, default=float))
         if curve:
             with open(out / "curve.csv", "w", newline="") as f:

@@ -22,7 +22,22 @@ from herd_policy.steering_actions import SteeringActionParams, target_of
 from herd_sim.controllers import make_controller
 
 TRACKER = "complex-steering"
-"""The controller whose ``track(obs, target)`` executes the points."""
+"""The controller whose ``track(obs, target)`` executes the points (its default parameters)."""
+
+PLAN_ONLY_PREFIX = "stop_turn"
+"""Teacher parameters that only change the rule's plan, never how ``track`` executes a point
+(the stop-turn settings: ``track`` builds its own plan). A teacher with any other parameter
+executes its points differently from the default tracker, so its labels are not what the
+learner's actions would do."""
+
+
+def check_plan_only(params: dict, where: str) -> None:
+    """ValueError naming the parameters of ``params`` that the tracker would use."""
+    other = sorted(k for k in params if not str(k).startswith(PLAN_ONLY_PREFIX))
+    if other:
+        raise ValueError(f"{where}: {other} change how the tracker executes a point; a steering-point teacher may "
+                         f"only set the plan's {PLAN_ONLY_PREFIX}* parameters (the learner's points are executed "
+                         f"by the default {TRACKER} tracker)")
 
 
 class SteeringExecutor:
