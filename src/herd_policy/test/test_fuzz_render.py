@@ -93,6 +93,21 @@ def _check_point_mark(frame, value, p, cell, later_cover):
     assert _on_any_side(tuple(where[0]), sides), f"{value} at {where[0].tolist()}, not on {sides}"
 
 
+def _valid_frame_over_static_crop(frames, centre):
+    """The one frame of ``frames``, checked: (1, 84, 84) uint8 of the documented classes, and
+    every pixel that is not a mark is the static layer's crop about ``centre``'s cell; returns
+    (frame, cell)."""
+    assert frames.shape == (1, FRAME, FRAME) and frames.dtype == np.uint8
+    f = frames[0]
+    assert set(np.unique(f).tolist()) <= CLASSES
+    cell = _cell(centre, LAYER.width_cells, LAYER.height_cells)
+    static = np.empty((FRAME, FRAME), dtype=np.uint8)
+    LAYER.crop(*cell, static)
+    marks = np.isin(f, [SHEEP, SUBGOAL, GOAL, SHEPHERD])
+    np.testing.assert_array_equal(f[~marks], static[~marks])
+    return f, cell
+
+
 @settings(max_examples=max(10, EXAMPLES))
 @given(shepherd=POINT, sheep=st.lists(POINT, min_size=1, max_size=6), goal=POINT,
        subgoal=st.none() | POINT, mode=st.sampled_from(["circle", "pixels"]))
@@ -108,14 +123,7 @@ def test_any_positions_give_a_valid_frame_with_the_documented_marks(shepherd, sh
     sheep_a = np.array(sheep, dtype=np.float64)[None]
     sub = None if subgoal is None else np.array([subgoal])
     frames = render_batch(LAYER, np.array([shepherd]), sheep_a, np.array([goal]), sub, sheep_mode=mode)
-    assert frames.shape == (1, FRAME, FRAME) and frames.dtype == np.uint8
-    f = frames[0]
-    assert set(np.unique(f).tolist()) <= CLASSES
-    cell = _cell(shepherd, LAYER.width_cells, LAYER.height_cells)
-    static = np.empty((FRAME, FRAME), dtype=np.uint8)
-    LAYER.crop(*cell, static)
-    marks = np.isin(f, [SHEEP, SUBGOAL, GOAL, SHEPHERD])
-    np.testing.assert_array_equal(f[~marks], static[~marks])
+    f, cell = _valid_frame_over_static_crop(frames, shepherd)
     # shepherd: exactly its square
     square = np.zeros((FRAME, FRAME), dtype=bool)
     square[HALF - 1:HALF + 2, HALF - 1:HALF + 2] = True
@@ -166,14 +174,7 @@ def test_a_frame_centred_elsewhere_marks_the_shepherd_and_the_goal(shepherd, cen
     square (clipped at the frame edge) at its pixel or its border side, and one GOAL pixel."""
     frames = render_batch(LAYER, np.array([shepherd]), np.array(sheep)[None], np.array([goal]),
                           centre_pos=np.array([centre]))
-    assert frames.shape == (1, FRAME, FRAME) and frames.dtype == np.uint8
-    f = frames[0]
-    assert set(np.unique(f).tolist()) <= CLASSES
-    cell = _cell(centre, LAYER.width_cells, LAYER.height_cells)
-    static = np.empty((FRAME, FRAME), dtype=np.uint8)
-    LAYER.crop(*cell, static)
-    marks = np.isin(f, [SHEEP, SUBGOAL, GOAL, SHEPHERD])
-    np.testing.assert_array_equal(f[~marks], static[~marks])
+    f, cell = _valid_frame_over_static_crop(frames, centre)
     where = np.argwhere(f == SHEPHERD)
     assert 4 <= len(where) <= 9  # a 3 x 3 square, clipped to 2 x 2 at worst (a corner)
     own, sides = _expected_pixel(shepherd, cell)
