@@ -89,7 +89,10 @@ class Stack:
         return proc
 
     def failed(self) -> list[str]:
-        return [f"{n} (exit {p.returncode})" for n, p in self.procs if p.poll() is not None and p.returncode not in (0, None)]
+        """The processes that have exited, with their codes. Every process but the simulator
+        (whose exit ends the run) serves until the run is over, so any exit of theirs, a clean one
+        (exit 0: e.g. SIGINT from outside) included, is a failure of the run."""
+        return [f"{n} (exit {p.returncode})" for n, p in self.procs if n != "simulator" and p.poll() is not None]
 
     def stop(self, grace: float = 8.0) -> None:
         # Reverse order: the recorder (started first) finalizes last, after everyone else stopped.
@@ -116,12 +119,12 @@ class Stack:
 
 def _episode_rows(values_list: list[dict]) -> str:
     head = (f"{'episode':>7} {'seed':>6} {'status':>15} {'steps':>6} {'shepherd m':>10} {'flock m':>8} {'missed':>6} "
-            f"{'rejected':>8} {'planner':>9} {'wait s':>6} {'fallbacks':>9}")
+            f"{'rejected':>8} {'refused':>7} {'planner':>9} {'wait s':>6} {'fallbacks':>9}")
     lines = [head, "-" * len(head)]
     for v in values_list:
         lines.append(f"{int(v['episode']) + 1:>7} {v['seed']:>6} {v['status']:>15} {v['steps']:>6} "
                      f"{float(v['shepherd_path_m']):>10.1f} {float(v['flock_path_m']):>8.1f} "
-                     f"{v.get('missed_decisions', '0'):>6} {v.get('rejected_forces', '0'):>8} "
+                     f"{v.get('missed_decisions', '0'):>6} {v.get('rejected_forces', '0'):>8} {v.get('refused_answers', '0'):>7} "
                      f"{v.get('planner_source', '-'):>9} {v.get('planner_wait_s', '-'):>6} "
                      f"{v.get('planner_fallbacks', '-'):>9}")
     return "\n".join(lines)
@@ -231,6 +234,7 @@ def run(args) -> int:
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.monotonic()
+    sim = None
     try:
         if args.record:
             Path(args.record).parent.mkdir(parents=True, exist_ok=True)
@@ -306,6 +310,8 @@ def run(args) -> int:
     if args.png:
         _pictures(args, finished, traces, out)
     if status == 0 and len(finished) < args.episodes:
+        print(f"the simulator exited (exit {sim.returncode if sim is not None else '-'}) after {len(finished)} of "
+              f"{args.episodes} episode(s) (log {out / 'simulator.log'})", file=sys.stderr, flush=True)
         status = 5
     return status
 

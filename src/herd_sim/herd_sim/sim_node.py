@@ -134,6 +134,7 @@ class SimulatorNode(Node):
 
         self.command = np.zeros(2)  # realtime mode: the latest force (lockstep: the machine holds it)
         self.last_state_ns: int | None = None  # stamp of the last published state
+        self.final_state_ns: int | None = None  # stamp of the last episode's final state (asks for no answer)
         self.finished = False
         # The one wall-clock read of the lockstep protocol: the machine's clock.
         self.lockstep = Lockstep(self.timeouts, clock=time.monotonic) if self.mode == "lockstep" else None
@@ -166,7 +167,8 @@ class SimulatorNode(Node):
         self.pub_map.publish(m.occupancy_grid(world, stamp))
         self.pub_goal.publish(m.point_stamped(world.goal, stamp))
         self.pub_markers.publish(m.world_markers(world, stamp))
-        self.pub_episode.publish(m.episode_status(self.sequence.summary_values(missed_decisions=0)))
+        self.pub_episode.publish(m.episode_status(self.sequence.summary_values(
+            missed_decisions=0, refused_answers=0, resent_states=0)))
         self.command = np.zeros(2)
         # Wall-clock decision rate of the episode (its log line): first decision, decisions, last
         # one; from the first to the last, as a bag's first to last shepherd/force.
@@ -201,8 +203,11 @@ class SimulatorNode(Node):
         # the run yields the summary's numbers; it asks for no answer (and is not re-sent).
         if m.time_ns(self._stamp()) != self.last_state_ns:
             self._publish_state()
+        # A controller answers the final state like any other (it cannot know that it asks for
+        # none); that answer arrives in the next episode and is ignored there, not counted.
+        self.final_state_ns = self.last_state_ns
         ls = self.lockstep
-        values = self.sequence.summary_values(missed_decisions=ls.missed if ls is not None else 0)
+        values = self.sequence.summary_values(**self._lockstep_counts())
         level = 0 if values["status"] == "success" else 1
         self.pub_episode.publish(m.episode_status(values, level=level))
         first, decisions, last = self._wall
@@ -210,10 +215,17 @@ class SimulatorNode(Node):
                 f"({(decisions - 1) / (last - first):.1f}/s)" if decisions > 1 and last > first else "")
         self.get_logger().info(f"episode {self.sequence.index + 1} ended: {values['status']} after "
                                f"{values['steps']} steps, shepherd path {float(values['shepherd_path_m']):.1f} m{rate}")
-        if ls is not None:
-            self.get_logger().debug(f"episode {self.sequence.index + 1} lockstep: {ls.missed} missed, "
-                                    f"{ls.resends} re-sent, {ls.refused} refused answers")
+        if ls is not None and (ls.missed or ls.refused):
+            self.get_logger().warn(f"episode {self.sequence.index + 1} lockstep: {ls.missed} missed decisions, "
+                                   f"{ls.refused} refused answers, {ls.resends} re-sent states")
         self._begin_episode()
+
+    def _lockstep_counts(self) -> dict:
+        """The episode's lockstep counters for its summary (zeros in realtime mode)."""
+        ls = self.lockstep
+        if ls is None:
+            return {"missed_decisions": 0, "refused_answers": 0, "resent_states": 0}
+        return {"missed_decisions": ls.missed, "refused_answers": ls.refused, "resent_states": ls.resends}
 
     def _finish(self) -> None:
         self.finished = True
@@ -258,8 +270,11 @@ class SimulatorNode(Node):
         if self.lockstep is None:
             self.command = force  # realtime; non-finite values are rejected and counted by the episode
             return
+        stamp = m.time_ns(msg.header.stamp)
+        if stamp == self.final_state_ns:
+            return  # the answer to an episode's final state: expected, never a decision
         # A wrong stamp (an older state's, a re-send's second answer) is refused by the machine.
-        self._carry_out(self.lockstep.answer(m.time_ns(msg.header.stamp), force))
+        self._carry_out(self.lockstep.answer(stamp, force))
 
     def _controller_present(self) -> bool:
         subscribers = max(self.count_subscribers(t.SHEEP_STATE), self.count_subscribers(t.SHEEP))

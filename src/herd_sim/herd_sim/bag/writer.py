@@ -21,6 +21,12 @@ Crash safety: the chunk in progress is closed and the file flushed when it reach
 timer).  A process killed with SIGKILL therefore loses at most the chunk in progress; the rest
 is recovered by :func:`herd_sim.bag.reader.salvage` (``bag_recover``).
 
+A failed write (a full disk, a file-size limit: any OSError) breaks the writer: it raises
+:class:`BagWriteError`, never writes again (a retry would append records after a cut one) and
+:meth:`BagWriter.close` cuts the file back to the end of its last complete chunk and raises a
+BagWriteError saying how many messages that file holds (``safe_message_count``; all of them
+recovered by ``bag_recover``): the messages of the chunk that could not be written are lost.
+
 The writer takes serialized bytes and never imports rclpy.
 """
 
@@ -173,11 +179,14 @@ class BagWriter:
         self._pending_bytes = 0
         self._pending_since: float | None = None
         self._closed = False
+        self._broken: OSError | None = None  # the write error that broke the file
+        self._safe_messages = 0  # messages in complete chunks, on disk
         try:
             self._mcap.start(profile="ros2", library=_LIBRARY)
             self._file.flush()
+            self._safe_end = self._file.tell()  # the file's end after its last complete chunk
         except OSError as err:
-            self._file.close()
+            self._abandon_file()
             raise BagWriteError(f"cannot write bag {str(self.path)!r}: {err}") from None
 
     # -- topics -------------------------------------------------------------------------------
@@ -240,7 +249,7 @@ class BagWriter:
                 self._mcap.add_message(record.channel_id, log_time_ns, data, pub,
                                        sequence & 0xFFFFFFFF)
             except OSError as err:
-                raise BagWriteError(f"writing bag {str(self.path)!r} failed: {err}") from None
+                raise self._break(err) from None
             record.message_count += 1
             st = self._stats
             st.message_count += 1
@@ -272,18 +281,47 @@ class BagWriter:
     def _flush_locked(self) -> None:
         try:
             self._mcap.flush()
+            end = self._file.tell()
         except OSError as err:
-            raise BagWriteError(f"writing bag {str(self.path)!r} failed: {err}") from None
+            raise self._break(err) from None
         if self._pending_since is not None:
             self._stats.chunks_flushed += 1
+        self._safe_end = end
+        self._safe_messages = self._stats.message_count
         self._pending_bytes = 0
         self._pending_since = None
+
+    def _break(self, err: OSError) -> BagWriteError:
+        """A write failed: no further writes (the error to raise)."""
+        self._broken = err
+        lost = self._stats.message_count - self._safe_messages
+        return BagWriteError(f"writing bag {str(self.path)!r} failed: {err}; the file keeps the "
+                             f"{self._safe_messages} messages of its complete chunks ({lost} later ones "
+                             "are lost)")
+
+    def _abandon_file(self) -> None:
+        """Close the file after a write error: cut it back to the end of its last complete chunk
+        (a cut chunk would only be dropped by ``bag_recover``; on a full disk this frees its
+        space) and close it; neither may raise (its buffer cannot be written either)."""
+        try:
+            os.ftruncate(self._file.fileno(), getattr(self, "_safe_end", 0))
+        except (OSError, ValueError):
+            pass
+        try:
+            self._file.close()
+        except OSError:
+            pass  # the buffered bytes cannot be written; the descriptor is closed regardless
 
     # -- summary ------------------------------------------------------------------------------
 
     @property
     def message_count(self) -> int:
         return self._stats.message_count
+
+    @property
+    def safe_message_count(self) -> int:
+        """Messages in complete chunks, on disk: what ``bag_recover`` restores after a crash."""
+        return self._safe_messages
 
     @property
     def bytes_written(self) -> int:
@@ -308,20 +346,32 @@ class BagWriter:
             if self._closed:
                 return
             self._closed = True
-            try:
-                self._mcap.flush()
-                self._mcap.add_metadata("rosbag2", {"serialized_metadata": self.metadata_yaml()})
-                self._mcap.finish()
-                self._file.flush()
-                os.fsync(self._file.fileno())
-            except OSError as err:
-                raise BagWriteError(f"finishing bag {str(self.path)!r} failed: {err}") from None
-            finally:
-                self._file.close()
+            if self._broken is None:
+                try:
+                    self._flush_locked()
+                    self._mcap.add_metadata("rosbag2", {"serialized_metadata": self.metadata_yaml()})
+                    self._mcap.finish()
+                    self._file.flush()
+                    os.fsync(self._file.fileno())
+                    self._file.close()
+                    return
+                except BagWriteError:
+                    pass  # the last chunk could not be written: broken
+                except OSError as err:
+                    self._broken = err  # the summary could not be written
+            self._abandon_file()
+            raise BagWriteError(f"bag {str(self.path)!r} is incomplete (no summary) after a write error "
+                                f"({self._broken}): it holds the {self._safe_messages} messages of its "
+                                f"complete chunks; bag_recover restores them"
+                                + (f" ({self._stats.message_count - self._safe_messages} later ones are lost)"
+                                   if self._stats.message_count > self._safe_messages else ""))
 
     def _check_open(self) -> None:
         if self._closed:
             raise BagWriteError(f"bag {str(self.path)!r} is already closed")
+        if self._broken is not None:
+            raise BagWriteError(f"bag {str(self.path)!r} cannot be written after an earlier write error "
+                                f"({self._broken})")
 
     def __enter__(self) -> "BagWriter":
         return self
