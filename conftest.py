@@ -40,6 +40,27 @@ def tiny_model(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="session")
+def tiny_steering_model(tmp_path_factory):
+    """An untrained model of steering-point actions and the flock-centred view (seeded, its
+    last layer scaled so that its choice varies with the view)."""
+    import torch
+
+    from herd_policy.env import EnvConfig
+    from herd_policy.model import save_model
+    from herd_policy.network import QNetwork
+
+    torch.manual_seed(3)
+    net = QNetwork(n_actions=64)
+    with torch.no_grad():
+        net.head[-1].weight.mul_(50.0)
+        net.head[-1].bias.mul_(50.0)
+    path = tmp_path_factory.mktemp("model") / "tiny_steering.pt"
+    save_model(path, net, EnvConfig(action_space="steering", view_centre="flock"),
+               train={"note": "untrained, for tests"}, config_hash="test", decisions=0)
+    return path
+
+
 # -- a controller package that exists only for the tests -----------------------------------
 # It declares nothing but its entry point: ``toy_site`` writes, into a temporary folder, a module
 # ``herd_toy`` and the installed-dist metadata (``herd_toy-0.1.dist-info/entry_points.txt``) that

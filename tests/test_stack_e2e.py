@@ -99,6 +99,24 @@ def test_the_dqn_node_matches_the_in_process_dqn(tmp_path, tiny_model):
     assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(own.query_batch(pts), remote.query_batch(pts)))
 
 
+def test_a_steering_model_in_the_dqn_node_matches_the_in_process_one(tmp_path, tiny_steering_model):
+    """A model of steering-point actions (the complex rule's tracker executes its points, routing
+    on the planner node's roadmap) runs in the same policy node, unchanged: the episode equals
+    the in-process one."""
+    from herd_policy.controller import DQNController
+
+    proc, summary, _ = bringup(tmp_path, "--controller", "dqn", "--model", str(tiny_steering_model),
+                               "--scenario", "filter-1", "--seed", "0", "--max-steps", "250")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (ep,) = summary["episodes"]
+    ctl = DQNController(str(tiny_steering_model))
+    (ref,) = in_process(lambda: ctl, "filter-1", [0], 250)
+    assert ep["planner_source"] == "node" and ep["planner_fallbacks"] == "0"
+    assert (ep["status"], int(ep["steps"])) == (ref.status, ref.steps)
+    assert float(ep["shepherd_path_m"]) == pytest.approx(ref.shepherd_path_m, abs=1e-6)
+    assert ctl.executor is not None and ctl.last_action is not None
+
+
 def test_the_dqn_node_with_a_rule_fallback_matches_the_in_process_one(tmp_path, tiny_model):
     from herd_policy.controller import DQNController
     from herd_policy.fallback import DQNWithFallback
