@@ -9,8 +9,14 @@ recorder, each as its own process resolved through the ament index exactly like 
 (``<prefix>/lib/<pkg>/<exe>``). It prints one row per finished episode (from the simulator's
 ``episode`` topic, with the controller's ``controller/status``: where its planning came from),
 waits for the simulator to finish its episodes, then stops every process
-(SIGINT, then SIGKILL after a grace period; also on Ctrl-C or a timeout) so that none is left
-behind, and writes ``summary.json`` plus one trajectory PNG per episode into ``--out``.
+(SIGINT, then SIGKILL after a grace period; also on Ctrl-C, a timeout, or when any other process
+exits first, whatever its code) so that none is left behind, and writes ``summary.json`` plus
+one trajectory PNG per episode into ``--out``.
+
+Exit status: 0 all episodes done; 2 a bad option; 3 ``--timeout``; 4 a process died (any exit of
+the recorder, planner, controller or viewer before the simulator is done, a clean one included:
+"a process died: NAME (exit N)") or the simulator failed; 5 the simulator exited before its
+last episode (it says after how many); 130 interrupted (SIGINT/SIGTERM).
 A stock Jazzy install can use ``launch/herd.launch.py`` instead (same processes).
 """
 
@@ -124,7 +130,8 @@ def _episode_rows(values_list: list[dict]) -> str:
     for v in values_list:
         lines.append(f"{int(v['episode']) + 1:>7} {v['seed']:>6} {v['status']:>15} {v['steps']:>6} "
                      f"{float(v['shepherd_path_m']):>10.1f} {float(v['flock_path_m']):>8.1f} "
-                     f"{v.get('missed_decisions', '0'):>6} {v.get('rejected_forces', '0'):>8} {v.get('refused_answers', '0'):>7} "
+                     f"{v.get('missed_decisions', '0'):>6} {v.get('rejected_forces', '0'):>8} "
+                     f"{v.get('refused_answers', '0'):>7} "
                      f"{v.get('planner_source', '-'):>9} {v.get('planner_wait_s', '-'):>6} "
                      f"{v.get('planner_fallbacks', '-'):>9}")
     return "\n".join(lines)

@@ -44,8 +44,10 @@ and the next state (a fresh stamp) goes out. Times below are read from the injec
 4. ``FINISHED``: all episodes are done; every answer is refused, ticks do nothing.
 
 Counters (``missed``, ``resends``, ``refused``) are per episode: :meth:`Lockstep.begin_episode`
-zeroes them (a ``reset`` restart keeps them). The node reports ``missed`` as the episode's
-``missed_decisions``.
+zeroes them (a ``reset`` restart keeps them). The node reports them in the episode's summary
+as ``missed_decisions``, ``resent_states`` and ``refused_answers``; it never hands the machine an
+answer to the previous episode's final state (which asks for none, though a controller answers
+it like any state), so those are not counted.
 
 Node duties, in short: call :meth:`begin_episode` when an episode starts, :meth:`state_published`
 after publishing each new state that asks for an answer (not for a re-send, not for an episode's

@@ -14,7 +14,10 @@ Modes:
   unanswered state is re-sent every ``resend_s`` with the same stamp (controllers answer a stamp
   once); after ``decision_timeout_s`` without an answer the last command is held for one decision
   (counted as a missed decision), and after ``controller_loss_s`` without any answer the episode
-  ends as ``controller_lost`` (the next one waits for a controller again). The protocol is the
+  ends as ``controller_lost`` (the next one waits for a controller again). An answer with
+  another stamp than the pending state's (an older or future state's, a second answer) is
+  refused; each episode's end status counts ``missed_decisions``, ``refused_answers`` and
+  ``resent_states`` (an answer to the previous episode's final state is ignored). The protocol is the
   pure state machine :class:`herd_sim.lockstep.Lockstep` (its docstring is the spec); this node
   converts messages, checks the graph for a controller and carries out the machine's actions.
 - ``realtime``: a decision every ``frame_skip * dt / realtime_factor`` s of wall time with the

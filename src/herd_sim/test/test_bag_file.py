@@ -347,3 +347,63 @@ def test_a_full_disk_is_reported_before_recording(tmp_path, monkeypatch):
                         lambda p: real(p)._replace(free=3 * 2**20))
     with pytest.raises(BagWriteError, match="MiB free"):
         bag_writer.check_output_path(tmp_path / "run.mcap")
+
+
+_FULL_DISK_SCRIPT = r"""
+import json, resource, sys
+from herd_sim.bag import BagWriteError, BagWriter
+path, cap = sys.argv[1], int(sys.argv[2])
+now = [0.0]
+w = BagWriter(path, compression="none", flush_interval_s=10.0, monotonic=lambda: now[0])
+w.add_topic("/herd/x", "std_msgs/msg/String")
+resource.setrlimit(resource.RLIMIT_FSIZE, (cap, cap))  # from here on, as if the disk were full
+out = {"errors": []}
+for i in range(100000):
+    now[0] = float(i)  # a chunk closes at its 11th message
+    try:
+        w.write("/herd/x", bytes(8) + bytes([i % 256]) * 200, i + 1)
+    except BagWriteError as err:
+        out["errors"].append(str(err))
+        out["written"] = i
+        break
+try:
+    w.write("/herd/x", bytes(208), 10**9)
+except BagWriteError as err:
+    out["errors"].append(str(err))
+try:
+    w.close()
+except BagWriteError as err:
+    out["errors"].append(str(err))
+out["safe"] = w.safe_message_count
+print(json.dumps(out))
+"""
+
+
+def test_a_full_disk_breaks_the_writer_cleanly_and_the_file_keeps_every_complete_chunk(tmp_path):
+    """A write that fails (here EFBIG past a file-size limit, like ENOSPC on a full disk): one
+    BagWriteError per call, none a bare OSError (close() used to raise one from the file's own
+    close), no write after the failure, and the file cut back to its last complete chunk, whose
+    messages bag_recover restores: exactly the count the errors name (found by the fault tests,
+    tests/test_faults.py)."""
+    import json
+    import subprocess
+    import sys
+
+    path = tmp_path / "full.mcap"
+    cap = 40_000
+    proc = subprocess.run([sys.executable, "-c", _FULL_DISK_SCRIPT, str(path), str(cap)],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    failed, again, closing = out["errors"]
+    safe = out["safe"]
+    assert "File too large" in failed and f"keeps the {safe} messages of its complete chunks" in failed
+    assert "cannot be written after an earlier write error" in again
+    assert "incomplete (no summary)" in closing and f"holds the {safe} messages" in closing
+    assert safe % 11 == 0 and 0 < safe <= out["written"]  # whole chunks of 11
+    assert path.stat().st_size < cap  # cut back to the end of the last complete chunk
+    with pytest.raises(BagTruncatedError):
+        open_bag(path)
+    report = salvage(path, tmp_path / "saved.mcap")
+    assert (report.messages, report.chunks_kept, report.chunks_damaged) == (safe, safe // 11, 0)
+    assert [m.log_time_ns for m in iter_raw(tmp_path / "saved.mcap")] == list(range(1, safe + 1))

@@ -43,3 +43,30 @@ def test_the_planner_option_sets_the_controllers_planner_and_rows_show_its_sourc
     row = _episode_rows([merged]).splitlines()[-1]
     assert "fallback" in row and "1.502" in row
     assert merge_controller_status(dict(end, episode="1"), status) == dict(end, episode="1")
+
+
+def test_any_exit_of_a_process_but_the_simulator_is_a_failure_of_the_run(tmp_path):
+    """A controller, planner or recorder that exits before the run is over, cleanly (exit 0:
+    SIGINT from outside) or not, ends the run; the simulator's exit is its normal end (found by
+    tests/test_faults.py: a controller stopped with SIGINT went unnoticed and the next episode
+    waited start_timeout_s for it)."""
+    import os
+    import sys
+    import time
+
+    from herd_sim.bringup import Stack
+
+    stack = Stack(tmp_path, dict(os.environ))
+    quick = [sys.executable, "-c", "import sys; sys.exit(int(sys.argv[1]))"]
+    stack.start("record", quick + ["0"])
+    stack.start("controller", quick + ["3"])
+    stack.start("simulator", quick + ["0"])
+    stack.start("planner", [sys.executable, "-c", "import time; time.sleep(60)"])
+    deadline = time.monotonic() + 30
+    while len(stack.failed()) < 2 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    try:
+        assert sorted(stack.failed()) == ["controller (exit 3)", "record (exit 0)"]
+    finally:
+        stack.stop(grace=5.0)
+    assert all(p.poll() is not None for _, p in stack.procs)

@@ -28,7 +28,10 @@ The output is checked (directory exists and is writable, file does not exist unl
 SIGINT/SIGTERM (or ``duration``) finish the file (summary, rosbag2 metadata): a signal only
 asks the loop to stop, between two takes, so it never cuts a message or a chunk; after SIGKILL
 the file is missing only its last chunk (at most ``flush_interval`` seconds or ``chunk_size``
-bytes of data) and ``bag_recover`` restores the rest.
+bytes of data) and ``bag_recover`` restores the rest. A write that fails (a full disk, a file-size
+limit) stops the recorder the same way, with exit status 1 and one error that names how many
+messages the file keeps (it is cut back to its last complete chunk; ``bag_recover`` restores
+them); the chunk being written is lost.
 
 Parameters (all read-only; the flags above set them too and take precedence):
 
