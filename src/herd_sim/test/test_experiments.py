@@ -147,6 +147,16 @@ def test_bad_input_is_refused_listing_the_valid_choices(args, message, tmp_path,
     assert message in capsys.readouterr().err
 
 
+def test_a_missing_model_file_is_refused_naming_it(toy_installed, tmp_path, capsys, monkeypatch):
+    """A bare shipped-model name (not a path) or a typo: a clear error, not a traceback."""
+    import herd_sim.controllers as controllers
+
+    monkeypatch.setattr(controllers, "takes", lambda name, param: True)  # toy stands in for a learned controller
+    assert ex.main(["--model", "no-such-model.pt", "--learned", "toy", "--controller", "toy",
+                    "--out", str(tmp_path), "--plan"]) == 2
+    assert "--model no-such-model.pt: no such model file" in capsys.readouterr().err
+
+
 def test_a_bad_suite_file_names_its_problem(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("bad:\n  experiments:\n    - {name: a, scenarios: [open], sweep: {speed: [1, 2]}}\n")
