@@ -549,6 +549,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from herd_sim.math_threads import one_thread_per_worker
+
+    one_thread_per_worker()  # before a learned controller loads torch (workers inherit it)
     from herd_sim.controllers import _RUNTIME, available, make_controller, takes
 
     out = Path(args.out)
