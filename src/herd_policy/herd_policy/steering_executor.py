@@ -2,8 +2,8 @@
 
 A steering-point action (``herd_policy.steering_actions``: a point on a ring about the flock
 circle the view draws) says where the shepherd should stand; :class:`SteeringExecutor` turns it
-into the force of this decision with the complex rule's own tracker (``complex-steering``,
-``herd_baselines.steering_tracker.ComplexSteering.track``: safe zone round the flock, the point
+into the force of this decision with the complex rule's own tracker (the controller
+``complex-steering``'s ``track(obs, target)``: safe zone round the flock, the point
 pulled out of obstacles, roadmap routing, the ``arrive`` law), found by name through
 ``herd_sim.controllers``. So a learned steering policy and its teacher
 (``herd_policy.expert.SnappedTargetRule``) execute a chosen point identically, and the policy

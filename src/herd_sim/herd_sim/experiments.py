@@ -575,8 +575,8 @@ def main(argv: list[str] | None = None) -> int:
                 if n not in installed or not takes(n, "model"):
                     raise ValueError(f"--learned {n!r} is not an installed controller that takes a model file")
                 if not Path(args.model).is_file():
-                    raise ValueError(f"--model {args.model}: no such model file (give its path, e.g. src/herd_policy/"
-                                     "models/<name>.pt or an installed share/herd_policy/models/<name>.pt)")
+                    raise ValueError(f"--model {args.model}: no such model file (give the path of the model file; "
+                                     "a bare file name is looked for in the current folder)")
                 params[n] = {"model": str(Path(args.model).resolve())}
                 models[n] = model_hash(args.model)
             names += [n for n in learned if n not in names]
