@@ -258,6 +258,12 @@ def run(controller: str, node_name: str, args=None, node_class=None) -> int:
     except ValueError as err:  # a bad parameter: fail at start-up with the reason
         print(f"{node_name}: error: {err}", file=sys.stderr)
         return 1
+    except Exception:
+        # SIGINT shuts the context down from rclpy's signal handler; when that lands while spin
+        # builds its wait set, rclpy raises RCLError ("the given context is not valid") instead
+        # of ExternalShutdownException (seen in tests/test_faults.py in CI): a requested stop too.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
