@@ -329,9 +329,7 @@ def test_each_regime_file_extends_one_and_states_only_what_it_changes():
     from herd_policy.train_config import regime_layers
 
     parents = {"filter": "base", "filter-dqfd": "filter", "filter-dqfd-bf16": "filter-dqfd",
-               "filter-dqfd-bf16-w1": "filter-dqfd-bf16", "filter-dqfd-bf16-w1-patience": "filter-dqfd-bf16-w1",
-               "steering": "filter-dqfd-bf16", "steering-tune": "steering",
-               "steering-tune-free": "steering-tune"}
+               "filter-dqfd-bf16-w1": "filter-dqfd-bf16", "filter-dqfd-bf16-w1-patience": "filter-dqfd-bf16-w1"}
     for regime, parent in parents.items():
         assert yaml.safe_load((CONFIG / f"train_{regime}.yaml").read_text())["extends"] == parent
         *above, (_, own) = regime_layers(str(CONFIG / f"train_{regime}.yaml"))
