@@ -8,7 +8,7 @@ STAMP := $(VENV)/.requirements-installed
 ENV := source scripts/env.sh &&
 PKG_SOURCES := $(shell find src -name '*.py' -o -name '*.xml' -o -name '*.cfg' -o -name '*.yaml' -o -name '*.pt' -o -name '*.md' | grep -v __pycache__)
 
-.PHONY: setup build test demo bench clean
+.PHONY: setup build test demo bench soak clean
 
 setup: $(STAMP)
 
@@ -35,6 +35,12 @@ demo: build
 	    --record $(DEMO_OUT)/run.mcap --out $(DEMO_OUT) --png && \
 	  scripts/ros2run herd_sim bag_info $(DEMO_OUT)/run.mcap && \
 	  scripts/ros2run herd_sim bag_report $(DEMO_OUT)/run.mcap --png $(DEMO_OUT)/report --json $(DEMO_OUT)/report.json
+
+# The soak (docs/reliability.md, "Soak"): 1,000 lockstep episodes through the ROS processes with
+# recording, then realtime 1x and 4x with two CPU burners; reports in out/soak/. Not part of
+# `make test` (which runs the 50-episode tests/test_soak.py). EPISODES=200 make soak: shorter.
+soak: build
+	$(ENV) scripts/soak.sh
 
 bench: build
 	$(ENV) for b in bench/bench_*.py; do echo "== $$b"; python $$b || exit 1; done

@@ -8,6 +8,8 @@ PACKAGE = "herd_sim"
 CONSOLE_SCRIPTS = [
     "simulator = herd_sim.sim_node:main",
     "bringup = herd_sim.bringup:main",
+    # Many episodes through the stack, checked (docs/reliability.md, "Soak").
+    "soak = herd_sim.soak:main",
     "record = herd_sim.bag.recorder_node:main",
     "play = herd_sim.bag.player_node:main",
     "bag_info = herd_sim.bag.info_cli:main",

@@ -190,7 +190,8 @@ def run(args) -> int:
                   "min_subscribers": 3 if args.record else 2, "shutdown_when_done": True}
     # Only what was given: unset options leave the simulator's own (its config's) values.
     sim_params.update({k: v for k, v in (("max_steps", args.max_steps), ("n_sheep", args.n_sheep),
-                                         ("fear", args.fear), ("config", args.sim_config)) if v is not None})
+                                         ("fear", args.fear), ("config", args.sim_config),
+                                         ("realtime_factor", args.realtime_factor)) if v is not None})
     argv_sim = [executable("herd_sim", "simulator")] + ros_args(sim_params)
     argv_ctl = [executable("herd_sim", "controller"), args.controller] + ros_args(controller_parameters(args))
     stack = Stack(out, env)
@@ -217,8 +218,9 @@ def run(args) -> int:
             statuses[str(v["episode"])] = v
 
     def on_state(msg):
+        # The trajectories are kept for --png only: a long run without pictures keeps no state.
         ep = current["episode"]
-        if ep is None:
+        if ep is None or not args.png:
             return
         pos, _ = m.sheep_from_cloud(msg)
         traces[ep]["centre"].append(pos.mean(axis=0))
@@ -226,7 +228,7 @@ def run(args) -> int:
 
     def on_odom(msg):
         ep = current["episode"]
-        if ep is not None:
+        if ep is not None and args.png:
             traces[ep]["shepherd"].append([msg.pose.pose.position.x, msg.pose.pose.position.y])
 
     node.create_subscription(DiagnosticStatus, topics.EPISODE, on_episode, topics.events())
@@ -253,7 +255,7 @@ def run(args) -> int:
             stack.start("viz", [executable("herd_sim", "viz")] + ros_args({"port": args.viz, "address": args.viz_address}))
         ctl = stack.start("controller", argv_ctl)
         print(f"herd bring-up: {args.controller} on {args.scenario}, {args.episodes} episode(s) from seed {args.seed}, "
-              f"{args.mode}, ROS_DOMAIN_ID {domain}, planner {'node' if args.planner else 'in-process'}"
+              f"{args.mode}{f' x{args.realtime_factor:g}' if args.realtime_factor else ''}, ROS_DOMAIN_ID {domain}, planner {'node' if args.planner else 'in-process'}"
               + (f", recording {args.record}" if args.record else ""), flush=True)
         print(_episode_rows([]), flush=True)
         if args.planner:
@@ -311,6 +313,7 @@ def run(args) -> int:
     ok = sum(v["status"] == "success" for v in finished)
     print(f"{len(finished)} episode(s), {ok} success(es); wall {time.monotonic() - t0:.1f} s; logs in {out}")
     summary = {"controller": args.controller, "scenario": args.scenario, "seed": args.seed, "mode": args.mode,
+               "realtime_factor": args.realtime_factor,
                "planner": "node" if args.planner else "inprocess",
                "episodes": finished, "bag": str(args.record) if args.record else None}
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -394,6 +397,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--episodes", type=int, default=1)
     ap.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep")
+    ap.add_argument("--realtime-factor", type=float, default=None, metavar="F",
+                    help="realtime mode: simulated seconds per wall second, 0.01..100 (default: the "
+                         "simulator's, 1)")
     ap.add_argument("--max-steps", type=int, default=None, help="episode step limit (default: the sim config's)")
     ap.add_argument("--n-sheep", type=int, default=None, help="sheep per episode (default: the sim config's)")
     ap.add_argument("--fear", type=float, default=None, help="fear coefficient, fixed (default: the sim config's)")
@@ -414,6 +420,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.episodes < 1:
         ap.error("--episodes must be >= 1")
+    if args.realtime_factor is not None:
+        if args.mode != "realtime":
+            ap.error("--realtime-factor needs --mode realtime")
+        if not 0.01 <= args.realtime_factor <= 100.0:  # also refuses NaN
+            ap.error(f"--realtime-factor must be in [0.01, 100], got {args.realtime_factor}")
     try:
         return run(args)
     except BringupError as err:

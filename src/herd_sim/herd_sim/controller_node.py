@@ -183,17 +183,20 @@ class ControllerNode(Node):
 
     # -- callbacks -------------------------------------------------------------------------
     def _on_map(self, msg: OccupancyGrid) -> None:
+        # (each input may complete an episode's first state held for it: then it is answered)
         try:
             blocked, resolution, origin = m.grid_to_array(msg)
-            self.shell.set_map(FreeSpace(blocked.astype(bool), resolution, origin))
+            space = FreeSpace(blocked.astype(bool), resolution, origin)
         except ValueError as err:
             self.get_logger().error(f"ignoring map: {err}")
+            return
+        self._answer(self.shell.set_map(space, m.time_ns(msg.header.stamp)))
 
     def _on_goal(self, msg: PointStamped) -> None:
-        self.shell.set_goal((msg.point.x, msg.point.y))
+        self._answer(self.shell.set_goal((msg.point.x, msg.point.y), m.time_ns(msg.header.stamp)))
 
     def _on_episode(self, msg: DiagnosticStatus) -> None:
-        self.shell.set_episode(m.status_values(msg))
+        self._answer(self.shell.set_episode(m.status_values(msg)))
 
     def _on_field_part(self, add, msg) -> None:
         try:

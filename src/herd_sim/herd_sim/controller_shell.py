@@ -4,7 +4,21 @@
 the sheep and the shepherd), and when both halves of a state with the same stamp are in, asks
 the wrapped controller for a force. It rebuilds the controller's world (a
 :class:`~herd_sim.worldmodel.MapWorld` from the OccupancyGrid raster) and resets the
-controller whenever the map, the goal or the episode changes.
+controller whenever the map, the goal or the episode changes. A map with the raster of the
+current one (a fixed scene's next episode) keeps the current raster model, and with it what the
+controllers derived from it (their roadmaps: ``FreeSpace.derived``), as in-process runs do.
+
+Episode boundaries by stamp: the simulator stamps an episode's ``map`` and ``goal`` (and puts
+``first_state_ns`` in its ``episode`` statuses) with the stamp of the episode's first state.
+A state stamped earlier than the newest such stamp belongs to an episode that is over (the
+previous episode's final state, which asks for no answer, arriving after the next episode's map
+or goal): it is not answered and never starts an episode. And an episode starts only once each
+of its stamped inputs is the episode's own: a first state that comes while the map, the goal or
+the episode status is still the previous episode's (the topics are not ordered among
+themselves) is held, and answered as soon as the last of them arrives (``set_map``,
+``set_goal`` and ``set_episode`` then return the decision), at most ``INPUT_WAIT_S`` later
+(then with what there is, one warning). So the controller is never reset, nor an episode's
+``episode_status`` made, with half of the next episode's inputs.
 
 Velocities: PoseArray and PoseStamped carry no velocities. With ``velocity_source="state"``
 (the default) the shell takes them from the simulator's exact-state topics (``sheep/state``
@@ -45,6 +59,8 @@ from herd_sim.worldmodel import FreeSpace, MapWorld
 
 FIELD_CACHE = 4
 """Planner fields the shell keeps (each for its raster and goal)."""
+INPUT_WAIT_S = 1.0
+"""Longest hold of an episode's first state for a map, goal or episode status of that episode."""
 
 log = logging.getLogger(__name__)
 VELOCITY_SOURCES = ("state", "estimate")
@@ -121,6 +137,9 @@ class ControllerShell:
         self._sheep: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
         self._shepherd: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
         self._answered: set[int] = set()
+        self.episode_from_ns = 0  # the newest episode start announced (stamp of its first state)
+        self._input_stamps: dict[str, int | None] = {"map": None, "goal": None, "episode": None}
+        self._input_wait: float | None = None  # when a first state began to wait for its inputs
         self._sheep_vel = VelocityEstimator()
         self._dog_vel = VelocityEstimator()
         self._decisions = 0
@@ -128,10 +147,43 @@ class ControllerShell:
         self.resets = 0
 
     # -- inputs ----------------------------------------------------------------------------
-    def set_map(self, space: FreeSpace) -> None:
-        self.space = space
-        self._raster = raster_key(space.blocked, space.resolution, space.origin)
+    def set_map(self, space: FreeSpace, stamp_ns: int | None = None) -> Decision | None:
+        """A map (its raster model); ``stamp_ns``: its header stamp (an episode's first state).
+        Returns the answer to a first state held for it, if any (as :meth:`set_goal` and
+        :meth:`set_episode`)."""
+        key = raster_key(space.blocked, space.resolution, space.origin)
+        if self.space is None or key != self._raster:
+            if self.space is not None and self.space is not space:
+                self.space.release_derived()  # the old raster's roadmaps go with its last user
+            self.space = space
+            self._raster = key
+        self._episode_starts(stamp_ns, "map")
         self._needs_reset = True
+        return self.poll()
+
+    def _episode_starts(self, stamp_ns, source: str) -> None:
+        if stamp_ns is None:
+            return
+        self._input_stamps[source] = int(stamp_ns)
+        if int(stamp_ns) > self.episode_from_ns:
+            self.episode_from_ns = int(stamp_ns)
+
+    def _inputs_ready(self) -> bool:
+        """The stamped inputs (map, goal, episode status) are those of the newest episode, or
+        a first state has waited ``INPUT_WAIT_S`` for them (then: one warning)."""
+        stale = sorted(n for n, st in self._input_stamps.items() if st is not None and st < self.episode_from_ns)
+        if not stale:
+            self._input_wait = None
+            return True
+        now = self._clock()
+        if self._input_wait is None:
+            self._input_wait = now
+        if now - self._input_wait < INPUT_WAIT_S:
+            return False
+        self._input_wait = None
+        self._warn_once("stale:" + ",".join(stale), f"starting an episode with the previous episode's "
+                        f"{', '.join(stale)}: this episode's did not come within {INPUT_WAIT_S} s")
+        return True
 
     def set_field(self, field: PlannerField) -> Decision | None:
         """A field the planner node published; answers a state held for it (else None)."""
@@ -150,7 +202,8 @@ class ControllerShell:
 
     @property
     def waiting(self) -> bool:
-        """A state is held unanswered until the planner's field arrives or the timeout."""
+        """A state is held unanswered until the planner's field (or the rest of its episode's
+        inputs) arrives or the timeout."""
         return self._parked is not None
 
     def _wants_field(self) -> bool:
@@ -158,15 +211,18 @@ class ControllerShell:
         return (self.planner == "node" and isinstance(ctrl, PlannerFieldUser)
                 and bool(getattr(ctrl, "needs_planner_field", True)))
 
-    def set_goal(self, goal) -> None:
+    def set_goal(self, goal, stamp_ns: int | None = None) -> Decision | None:
+        """The goal centre (px); ``stamp_ns``: its header stamp (an episode's first state)."""
         g = np.asarray(goal, dtype=np.float64).reshape(2)
         if not np.all(np.isfinite(g)):
             self._warn_once("goal", f"ignoring a non-finite goal {g.tolist()}")
-            return
+            return None
         self.goal = g
+        self._episode_starts(stamp_ns, "goal")
         self._needs_reset = True
+        return self.poll()
 
-    def set_episode(self, values: dict) -> None:
+    def set_episode(self, values: dict) -> Decision | None:
         """Values of an ``episode`` DiagnosticStatus (strings)."""
         radius = _number(values.get("goal_radius"))
         if radius is not None and radius > 0:
@@ -180,12 +236,16 @@ class ControllerShell:
         if skip is not None and skip >= 1 and int(skip) != self.cfg.episode.frame_skip:
             self.cfg = self.cfg.replace(episode={"frame_skip": int(skip)})
             self._needs_reset = True
+        first = _number(values.get("first_state_ns"))
+        if first is not None and first >= 0:
+            self._episode_starts(int(first), "episode")
         key = (values.get("scenario"), values.get("seed"), values.get("episode"))
         if key != (None, None, None) and key != self.episode_key:
             self.episode_key = key
             seed = _number(values.get("seed"))
             self.episode_seed = int(seed) if seed is not None and seed >= 0 else None
             self._needs_reset = True
+        return self.poll()
 
     def sheep(self, stamp_ns: int, pos: np.ndarray, vel: np.ndarray | None = None) -> Decision | None:
         """A sheep state (positions ``(N, 2)`` px, velocities ``(N, 2)`` px/s or None)."""
@@ -272,6 +332,12 @@ class ControllerShell:
         self.resets += 1
 
     def _try(self, stamp: int) -> Decision | None:
+        if stamp < self.episode_from_ns:  # a state of an episode that is over: never answered
+            self._sheep.pop(stamp, None)
+            self._shepherd.pop(stamp, None)
+            if self._parked == stamp:
+                self._parked = None
+            return None
         if stamp in self._answered or stamp not in self._sheep or stamp not in self._shepherd:
             return None
         if self.goal is None:
@@ -280,8 +346,12 @@ class ControllerShell:
         if self._needs_reset:
             if self._parked is not None and stamp < self._parked:
                 return None  # held for a field: a newer state is held already
+            if not self._inputs_ready():
+                self._parked = stamp  # held for the rest of its episode's inputs
+                return None
             if not self._begin(stamp):
                 return None
+            self._parked = None
         elif self._parked is not None:
             self._parked = None
         sheep_pos, sheep_vel = self._sheep.pop(stamp)

@@ -21,7 +21,20 @@ Modes:
   pure state machine :class:`herd_sim.lockstep.Lockstep` (its docstring is the spec); this node
   converts messages, checks the graph for a controller and carries out the machine's actions.
 - ``realtime``: a decision every ``frame_skip * dt / realtime_factor`` s of wall time with the
-  latest force (zero-order hold).
+  latest force (zero-order hold). The first state of the run waits for a controller and
+  ``min_subscribers`` state subscribers like lockstep's (then ``settle_s``; at most
+  ``start_timeout_s``: 0 starts at once), so that a controller and a recorder see the run from
+  its first state. A decision slot the timer passes over (the node came more than one period
+  late) is a deadline miss: counted per episode (``deadline_misses``, with ``max_lateness_ms``,
+  the largest delay of a decision after its due time; :mod:`herd_sim.realtime`).
+Every end status also carries the node's own counts of the episode, in both modes: ``decisions``
+(steps of ``frame_skip`` carried out, held ones included), ``states_sent`` (state publications,
+re-sends and the final state included: each puts one message on ``sheep``, ``sheep/state``,
+``shepherd``, ``shepherd/odom`` and ``/clock``) and ``answers_received`` (``shepherd/force``
+messages taken during the episode, refused and ignored ones included), so that a recording can
+be checked against them (``herd_sim.soak``). Both statuses carry ``first_state_ns``, the stamp of
+the episode's first state, which also stamps its ``map`` and ``goal``: a controller answers no
+state stamped earlier once it knows of a later episode (``herd_sim.controller_shell``).
 Runs ``episodes`` episodes (seeds seed, seed+1, ...) back to back and exits when done (unless
 ``shutdown_when_done`` is false).
 """
@@ -52,14 +65,16 @@ from herd_sim import topics as t
 from herd_sim.lockstep import (TIMEOUT_RANGES, Advance, ControllerLost, Lockstep, LockstepTimeouts, PublishState,
                                Resend)
 from herd_sim.params import BehaviorRandomization, load_config
+from herd_sim.realtime import RealtimeSchedule
 from herd_sim.ros_params import float_range, int_range
 from herd_sim.scenarios import SCENARIOS
 from herd_sim.sequence import EpisodeSequence
 
 
 class SimulatorNode(Node):
-    def __init__(self):
-        super().__init__("simulator", namespace="herd")
+    def __init__(self, **node_kwargs):
+        """``node_kwargs``: passed to rclpy's Node (``context``, ``parameter_overrides``: tests)."""
+        super().__init__("simulator", namespace="herd", **node_kwargs)
         ro = dict(read_only=True)
         self.declare_parameter("scenario", "filter-0", ParameterDescriptor(
             description=f"scene kind: {', '.join(SCENARIOS)}", read_only=True))
@@ -138,17 +153,24 @@ class SimulatorNode(Node):
         self.command = np.zeros(2)  # realtime mode: the latest force (lockstep: the machine holds it)
         self.last_state_ns: int | None = None  # stamp of the last published state
         self.final_state_ns: int | None = None  # stamp of the last episode's final state (asks for no answer)
+        self.episode_first_ns = 0  # stamp of the current episode's first state
         self.finished = False
         # The one wall-clock read of the lockstep protocol: the machine's clock.
         self.lockstep = Lockstep(self.timeouts, clock=time.monotonic) if self.mode == "lockstep" else None
+        # Realtime: the decision slots (made once the start wait is over) and the wait itself;
+        # _now is realtime mode's one wall-clock read (its deadlines).
+        self._now = time.monotonic
+        self.realtime_period_s = cfg.episode.frame_skip * cfg.world.dt / float(p["realtime_factor"])
+        self.schedule: RealtimeSchedule | None = None
+        self._rt_wait_since = time.monotonic()
+        self._rt_present_since: float | None = None
         self._begin_episode()
         if self.mode == "lockstep":
             # Answers advance the episode in _on_force at once; the tick only checks timeouts
             # and the start wait (LockstepTimeouts.tick_period: a tenth of the shortest one).
             self.create_timer(self.timeouts.tick_period(), self._lockstep_tick)
         else:
-            period = cfg.episode.frame_skip * cfg.world.dt / float(p["realtime_factor"])
-            self.create_timer(period, self._realtime_tick)
+            self._rt_wait_timer = self.create_timer(self.timeouts.tick_period(), self._realtime_wait_tick)
 
     # -- parameters --------------------------------------------------------------------
     def _on_set(self, params):
@@ -170,8 +192,13 @@ class SimulatorNode(Node):
         self.pub_map.publish(m.occupancy_grid(world, stamp))
         self.pub_goal.publish(m.point_stamped(world.goal, stamp))
         self.pub_markers.publish(m.world_markers(world, stamp))
+        self._counts = {"decisions": 0, "states_sent": 0, "answers_received": 0}
+        if self.schedule is not None:
+            self.schedule.begin_episode()
+        self.episode_first_ns = m.time_ns(stamp)  # the stamp of the episode's first state
         self.pub_episode.publish(m.episode_status(self.sequence.summary_values(
-            missed_decisions=0, refused_answers=0, resent_states=0)))
+            missed_decisions=0, refused_answers=0, resent_states=0, **self._counts,
+            deadline_misses=0, max_lateness_ms="0.000", first_state_ns=self.episode_first_ns)))
         self.command = np.zeros(2)
         # Wall-clock decision rate of the episode (its log line): first decision, decisions, last
         # one; from the first to the last, as a bag's first to last shepherd/force.
@@ -195,6 +222,7 @@ class SimulatorNode(Node):
         self.pub_sheep.publish(m.sheep_pose_array(s.sheep_pos[0], s.sheep_vel[0], stamp))
         self.pub_shepherd.publish(m.shepherd_pose(s.shepherd_pos[0], s.shepherd_vel[0], stamp))
         self.last_state_ns = m.time_ns(stamp)
+        self._counts["states_sent"] += 1
         return self.last_state_ns
 
     def _send_state(self) -> None:
@@ -210,7 +238,8 @@ class SimulatorNode(Node):
         # none); that answer arrives in the next episode and is ignored there, not counted.
         self.final_state_ns = self.last_state_ns
         ls = self.lockstep
-        values = self.sequence.summary_values(**self._lockstep_counts())
+        values = self.sequence.summary_values(**self._lockstep_counts(), **self._counts, **self._deadline_counts(),
+                                              first_state_ns=self.episode_first_ns)
         level = 0 if values["status"] == "success" else 1
         self.pub_episode.publish(m.episode_status(values, level=level))
         first, decisions, last = self._wall
@@ -221,6 +250,9 @@ class SimulatorNode(Node):
         if ls is not None and (ls.missed or ls.refused):
             self.get_logger().warn(f"episode {self.sequence.index + 1} lockstep: {ls.missed} missed decisions, "
                                    f"{ls.refused} refused answers, {ls.resends} re-sent states")
+        if self.schedule is not None and self.schedule.misses:
+            self.get_logger().warn(f"episode {self.sequence.index + 1} realtime: {self.schedule.misses} deadline "
+                                   f"misses (decision slots of {self.realtime_period_s * 1e3:.1f} ms passed over)")
         self._begin_episode()
 
     def _lockstep_counts(self) -> dict:
@@ -229,6 +261,13 @@ class SimulatorNode(Node):
         if ls is None:
             return {"missed_decisions": 0, "refused_answers": 0, "resent_states": 0}
         return {"missed_decisions": ls.missed, "refused_answers": ls.refused, "resent_states": ls.resends}
+
+    def _deadline_counts(self) -> dict:
+        """The episode's realtime deadline counts for its summary (zeros in lockstep mode)."""
+        sc = self.schedule
+        if sc is None:
+            return {"deadline_misses": 0, "max_lateness_ms": "0.000"}
+        return {"deadline_misses": sc.misses, "max_lateness_ms": f"{sc.max_lateness_s * 1e3:.3f}"}
 
     def _finish(self) -> None:
         self.finished = True
@@ -244,6 +283,7 @@ class SimulatorNode(Node):
     # -- stepping ----------------------------------------------------------------------
     def _advance(self, force) -> None:
         now = time.monotonic()
+        self._counts["decisions"] += 1
         if not self._wall[1]:
             self._wall[0] = now
         self._wall[1] += 1
@@ -270,10 +310,15 @@ class SimulatorNode(Node):
         force = np.array([msg.wrench.force.x, msg.wrench.force.y])
         if self.finished:
             return
-        if self.lockstep is None:
-            self.command = force  # realtime; non-finite values are rejected and counted by the episode
-            return
+        self._counts["answers_received"] += 1
         stamp = m.time_ns(msg.header.stamp)
+        if self.lockstep is None:
+            # Realtime: the latest answer is held; non-finite values are rejected and counted by
+            # the episode. An answer to a state of an earlier episode (its final state, answered
+            # after the next one began) never drives this one.
+            if stamp >= self.episode_first_ns:
+                self.command = force
+            return
         if stamp == self.final_state_ns:
             return  # the answer to an episode's final state: expected, never a decision
         # A wrong stamp (an older state's, a re-send's second answer) is refused by the machine.
@@ -292,8 +337,29 @@ class SimulatorNode(Node):
             self.lockstep.observe_controller(self._controller_present())
         self._carry_out(self.lockstep.tick())
 
+    def _realtime_wait_tick(self) -> None:
+        """Realtime: the start wait (as lockstep's): the first state goes out ``settle_s`` after a
+        controller and ``min_subscribers`` state subscribers are there, or after ``start_timeout_s``;
+        then the decision timer starts."""
+        if self._rt_wait_timer is None or self.finished:
+            return
+        now = self._now()
+        if self._rt_present_since is None and self._controller_present():
+            self._rt_present_since = now
+        settled = self._rt_present_since is not None and now - self._rt_present_since >= self.timeouts.settle_s
+        if not (settled or now - self._rt_wait_since > self.timeouts.start_timeout_s):
+            return
+        self._rt_wait_timer.cancel()
+        self.destroy_timer(self._rt_wait_timer)
+        self._rt_wait_timer = None
+        self._publish_state()
+        self.create_timer(self.realtime_period_s, self._realtime_tick)
+        # A ROS timer's first call is one period after its creation.
+        self.schedule = RealtimeSchedule(self.realtime_period_s, self._now() + self.realtime_period_s)
+
     def _realtime_tick(self) -> None:
         if not self.finished:
+            self.schedule.decision(self._now())
             self._advance(self.command)
             if not self.finished:
                 self._publish_state()

@@ -114,6 +114,13 @@ class FreeSpace:
             value = own[key] = build()
         return value
 
+    def release_derived(self) -> None:
+        """Drop what :meth:`derived` keeps. A roadmap refers to its raster and the raster keeps
+        the roadmap: only Python's cyclic collector would free the pair (many MB), episodes
+        later; a holder that replaces this raster for good (the controller shell, on a new map)
+        calls this so that they go as soon as nothing else uses them."""
+        self.__dict__.pop("_derived", None)
+
     # -- geometry --------------------------------------------------------------------------
     @property
     def shape(self) -> tuple[int, int]:

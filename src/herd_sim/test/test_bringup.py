@@ -70,3 +70,22 @@ def test_any_exit_of_a_process_but_the_simulator_is_a_failure_of_the_run(tmp_pat
     finally:
         stack.stop(grace=5.0)
     assert all(p.poll() is not None for _, p in stack.procs)
+
+
+def test_the_realtime_factor_needs_realtime_mode_and_its_range(capsys):
+    import pytest
+
+    from herd_sim.bringup import main
+
+    for argv, message in ((["--realtime-factor", "2"], "--realtime-factor needs --mode realtime"),
+                          (["--mode", "realtime", "--realtime-factor", "500"], "must be in [0.01, 100]"),
+                          (["--mode", "realtime", "--realtime-factor", "nan"], "must be in [0.01, 100]")):
+        with pytest.raises(SystemExit) as err:
+            main(["--controller", _any_controller(), *argv])
+        assert err.value.code == 2 and message in capsys.readouterr().err
+
+
+def _any_controller() -> str:
+    from herd_sim.controllers import available
+
+    return available()[0]

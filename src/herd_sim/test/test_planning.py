@@ -204,3 +204,107 @@ def test_raster_keys_tell_rasters_apart():
     b[1, 2] = True
     assert raster_key(a) == raster_key(a.astype(np.uint8)) != raster_key(b)
     assert raster_key(a, 1.0, (0.0, 0.0)) != raster_key(a, 1.0, (0.0, 1.0)) != raster_key(a, 2.0, (0.0, 1.0))
+
+
+# -- episode boundaries by stamp and the kept raster (found by the soak, herd_sim.soak) ---------------
+
+class CountingToy(FieldToy):
+    def __init__(self):
+        super().__init__()
+        self.resets = 0
+
+    def reset(self, world, cfg, seed):
+        super().reset(world, cfg, seed)
+        self.resets += 1
+
+
+def test_the_previous_episodes_final_state_after_the_next_map_is_not_answered_and_starts_nothing():
+    """The soak's duplicated controller/status: the next episode's map (stamped with its first
+    state) was taken before the previous episode's final state, which then began an episode with
+    the old goal (a spurious reset and a second status for the old episode)."""
+    clock, ctrl = Clock(), CountingToy()
+    shell = shell_for(ctrl, clock)
+    shell.set_field(field("k1"))
+    for k in range(3):
+        assert state(shell, k) is not None
+    assert ctrl.resets == 1
+    status = shell.episode_status
+    # the next episode's map and goal come before the final state (stamp 4 DT) of this one
+    first_next = 5 * DT_NS
+    shell.set_map(FreeSpace(np.zeros((50, 60), dtype=bool), 1.0, np.zeros(2)), first_next)
+    shell.set_goal(GOAL + 1.0, first_next)
+    assert state(shell, 3) is None  # the final state: not answered
+    assert ctrl.resets == 1 and shell.episode_status is status and not shell.waiting
+    # the next episode's first state begins it (its field is waited for, as always)
+    shell.set_field(field("k2", goal=GOAL + 1.0))
+    shell.set_episode({"scenario": "toy", "seed": "4", "episode": "1", "goal_radius": "10.0"})
+    assert state(shell, 4) is not None and ctrl.resets == 2
+    assert shell.episode_status["episode"] == "1" and ctrl.calls == ["k1", "k2"]
+
+
+def test_an_episode_status_announcing_a_later_first_state_also_closes_the_old_episode():
+    clock, ctrl = Clock(), CountingToy()
+    shell = shell_for(ctrl, clock)
+    shell.set_field(field("k1"))
+    assert state(shell, 0) is not None
+    shell.set_episode({"scenario": "toy", "seed": "4", "episode": "1", "goal_radius": "10.0",
+                       "first_state_ns": str(3 * DT_NS)})
+    assert state(shell, 1) is None and ctrl.resets == 1
+    assert state(shell, 2) is not None and ctrl.resets == 2  # stamp 3 DT: the new episode's first
+
+
+def test_a_map_with_the_current_raster_keeps_the_raster_model_and_its_roadmaps():
+    clock, ctrl = Clock(), FieldToy()
+    shell = shell_for(ctrl, clock)
+    kept = shell.space
+    built = kept.derived(("roadmap",), lambda: object())
+    shell.set_map(FreeSpace(np.zeros((50, 60), dtype=bool), 1.0, np.zeros(2)), DT_NS)
+    assert shell.space is kept and kept.derived(("roadmap",), lambda: object()) is built
+    # another raster replaces it, and the old one lets go of what was derived from it
+    other = np.zeros((50, 60), dtype=bool)
+    other[10:20, 10:20] = True
+    shell.set_map(FreeSpace(other, 1.0, np.zeros(2)), 2 * DT_NS)
+    assert shell.space is not kept and "_derived" not in kept.__dict__
+    assert kept.derived(("roadmap",), lambda: "rebuilt") == "rebuilt"
+
+
+def test_a_first_state_before_the_rest_of_its_episodes_inputs_waits_for_them():
+    """The soak's other duplicated controller/status: the next episode's map came, then its first
+    state, and only then its goal and status: the first decision was made with the previous
+    episode's goal (and status key), then the episode began again. Now the state is held and
+    answered as soon as the last input is in."""
+    clock, ctrl = Clock(), CountingToy()
+    shell = shell_for(ctrl, clock)
+    shell.set_field(field("k1"))
+    shell.set_episode({"scenario": "toy", "seed": "3", "episode": "0", "goal_radius": "10.0", "first_state_ns": "0"})
+    assert state(shell, 0) is not None and ctrl.resets == 1
+    first = 2 * DT_NS  # episode 1's first state (state(shell, 1))
+    new_goal = GOAL + 2.0
+    shell.set_field(field("k2", goal=new_goal))
+    assert shell.set_map(FreeSpace(np.zeros((50, 60), dtype=bool), 1.0, np.zeros(2)), first) is None
+    assert state(shell, 1) is None and shell.waiting and ctrl.resets == 1  # goal and status still episode 0's
+    assert shell.set_goal(new_goal, first) is None and shell.waiting
+    decision = shell.set_episode({"scenario": "toy", "seed": "4", "episode": "1", "goal_radius": "10.0",
+                                  "first_state_ns": str(first)})
+    assert decision is not None and decision.stamp_ns == first and not shell.waiting
+    assert ctrl.resets == 2 and shell.episode_status["episode"] == "1" and ctrl.calls == ["k1", "k2"]
+    assert np.array_equal(shell.goal, new_goal)
+
+
+def test_an_input_that_never_comes_holds_the_first_state_at_most_input_wait_s(caplog):
+    from herd_sim.controller_shell import INPUT_WAIT_S
+
+    clock, ctrl = Clock(), CountingToy()
+    shell = shell_for(ctrl, clock)
+    shell.set_field(field("k1"))
+    shell.set_goal(GOAL, 0)
+    assert state(shell, 0) is not None
+    shell.set_map(FreeSpace(np.zeros((50, 60), dtype=bool), 1.0, np.zeros(2)), 2 * DT_NS)  # a goal never follows
+    assert state(shell, 1) is None and shell.waiting
+    clock.t += INPUT_WAIT_S / 2
+    assert shell.poll() is None
+    clock.t += INPUT_WAIT_S
+    with caplog.at_level(logging.WARNING, logger="herd_sim.controller_shell"):
+        decision = shell.poll()
+    assert decision is not None and decision.stamp_ns == 2 * DT_NS and ctrl.resets == 2
+    assert any("the previous episode's goal" in r.getMessage() for r in caplog.records)
