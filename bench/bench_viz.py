@@ -42,6 +42,16 @@ def rates(simulator_log: Path) -> list[tuple[int, float]]:
     return [(int(n), float(s)) for n, s in _RATE.findall(simulator_log.read_text())]
 
 
+def layout_topics() -> list[str]:
+    """The topics the shipped Foxglove layout shows (what Foxglove subscribes to with it open)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    from herd_sim import viz
+
+    layout = Path(get_package_share_directory("herd_sim")) / "foxglove" / "herd.json"
+    return sorted(viz.layout_topics(json.loads(layout.read_text())))
+
+
 def cpu_seconds(pid: int) -> float:
     """User + system CPU seconds of a live process (Linux /proc)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -65,12 +75,16 @@ def run_once(args, with_viz: bool, out: Path) -> dict:
             deadline = time.monotonic() + 30
             while client is None:
                 try:
-                    client = FoxgloveClient(f"ws://127.0.0.1:{args.port}", subscribe_all=True, keep=False,
-                                            connect_timeout_s=2.0)
+                    client = FoxgloveClient(f"ws://127.0.0.1:{args.port}", subscribe_all=args.subscribe == "all",
+                                            keep=False, connect_timeout_s=2.0)
                 except (OSError, TimeoutError, ConnectionError):
                     if time.monotonic() > deadline or viz.poll() is not None:
                         raise RuntimeError(f"viz did not come up: {(out / 'viz.log').read_text()[-2000:]}")
                     time.sleep(0.3)
+            if args.subscribe == "layout":
+                client.subscribe(*layout_topics())
+            if args.also:
+                client.subscribe(*args.also)
         cmd = [sys.executable, "-m", "herd_sim.bringup", "--controller", args.controller, "--scenario", args.scenario,
                "--episodes", str(args.episodes), "--seed", str(args.seed), "--out", str(out / "run"),
                "--domain-id", str(args.domain_id)] + ([] if args.planner else ["--no-planner"])
@@ -112,6 +126,11 @@ def main(argv=None) -> int:
                     help="with the planner node (the bring-up's default); --no-planner: the controller plans in-process")
     ap.add_argument("--viz-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="a parameter of the viz node (repeatable), e.g. derived:=false")
+    ap.add_argument("--subscribe", choices=("all", "layout", "none"), default="all",
+                    help="what the client subscribes to: every channel (default), the shipped layout's "
+                         "topics (what Foxglove takes with it open), or nothing (connected, idle)")
+    ap.add_argument("--also", action="append", default=[], metavar="TOPIC",
+                    help="a topic the client subscribes to as well (repeatable)")
     ap.add_argument("--only-viz", action="store_true", help="only the runs with viz (CPU use; no ratio)")
     ap.add_argument("--json", type=Path, help="write the runs and the ratio here")
     args = ap.parse_args(argv)

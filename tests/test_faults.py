@@ -385,7 +385,7 @@ class Rogue:
         deep = _deep_stream()
         self.node.create_subscription(PointCloud2, topics.SHEEP_STATE, self._on_state, deep)
         self.node.create_subscription(Odometry, topics.SHEPHERD_ODOM, self._on_odom, deep)
-        self.node.create_subscription(WrenchStamped, topics.FORCE, self._on_force, deep)
+        self.force_sub = self.node.create_subscription(WrenchStamped, topics.FORCE, self._on_force, deep)
         self.node.create_subscription(DiagnosticStatus, topics.EPISODE,
                                       lambda msg: self.episodes.append(m.status_values(msg)), topics.events())
         self.ex = SingleThreadedExecutor(context=self.ctx)
@@ -593,6 +593,13 @@ def test_a_second_controller_on_the_force_topic_never_makes_a_decision_count_twi
     rogue = Rogue(h.domain, decide)
     try:
         ctl = h.start("controller", [_exe("herd_baselines", "simple_rule"), "--ros-args", "-p", "planner:=inprocess"])
+        # The test must see every answer of the rule, its first included: the simulator starts
+        # only once the test's force subscription has discovered the rule's publisher (besides
+        # its own). Without this wait, a loaded machine let the rule answer decision 0 before
+        # discovery reached the test (1 run in 4: "no answer to decision 0").
+        assert rogue.spin_until(lambda: rogue.force_sub.get_publisher_count() >= 2, 60.0), \
+            "the test did not discover the rule node's force publisher within 60 s"
+        rogue.spin_until(lambda: False, 0.5)  # the matching settles on both sides
         # both matched before the first state: state subscribers 2 (the rule node and the test)
         sim = h.start("simulator", [_exe("herd_sim", "simulator"), "--ros-args", "-p", "scenario:=open",
                                     "-p", f"seed:={seed}", "-p", f"max_steps:={steps}", "-p", "min_subscribers:=2",

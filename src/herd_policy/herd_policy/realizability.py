@@ -110,6 +110,15 @@ class RealizabilityConfig:
     """Round r drives episodes ``dagger_seed + 100_000 (r - 1) + j``."""
     dagger_epochs: int = 2
     """Passes over the aggregated rows per round (the clone trains on, not from scratch)."""
+    dagger_first_round: int = 1
+    """Number of the first DAgger round (its seeds: ``dagger_seed + 100_000 (r - 1)``): a run that
+    goes on from an earlier run's clone starts after that run's rounds, on seeds it never drove."""
+    init_clone: str | None = None
+    """A clone file (``clone.pt``, ``clone_roundN.pt``) to start from instead of training a new
+    clone on the teacher's rows (they are still collected: the DAgger rounds train on them and on
+    their own rows). Its view and action set must be this run's."""
+    prior_decisions: int = 0
+    """Decisions behind ``init_clone`` (its own run's, set from its file): the model card's count."""
 
     def __post_init__(self) -> None:
         if self.anchor not in ("flock", "group"):
@@ -130,6 +139,9 @@ class RealizabilityConfig:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
         if not (self.lr > 0 and np.isfinite(self.lr)):
             raise ValueError(f"lr must be > 0, got {self.lr}")
+        if not isinstance(self.dagger_first_round, int) or isinstance(self.dagger_first_round, bool) \
+                or self.dagger_first_round < 1:
+            raise ValueError(f"dagger_first_round must be an integer >= 1, got {self.dagger_first_round!r}")
         if self.frame_skip is not None and (not isinstance(self.frame_skip, int) or self.frame_skip < 1):
             raise ValueError(f"frame_skip must be an integer >= 1 or None, got {self.frame_skip!r}")
         self.actions()  # validates angles and offsets
@@ -437,6 +449,37 @@ def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=p
     return net, curve
 
 
+def load_clone(path, rc: RealizabilityConfig):
+    """The network of a clone file, checked against ``rc``'s view and action set."""
+    import torch
+
+    from herd_policy.network import QNetwork
+
+    try:
+        blob = torch.load(Path(path), map_location="cpu", weights_only=False)
+        net = QNetwork.from_config(blob["network"])
+        net.load_state_dict(blob["state_dict"])
+        theirs = blob["realizability"]
+    except Exception as err:  # a missing, truncated or foreign file
+        raise ValueError(f"{path} is not a readable clone file: {err}") from err
+    mine = asdict(rc)
+    for key in ("view", "angles", "radius_offsets", "anchor"):
+        if tuple(np.atleast_1d(theirs.get(key))) != tuple(np.atleast_1d(mine[key])):
+            raise ValueError(f"{path}: its {key} is {theirs.get(key)!r}, this run's {mine[key]!r}")
+    if net.config.get("in_channels") != rc.in_channels or net.config.get("n_actions") != rc.actions().n_actions:
+        raise ValueError(f"{path}: its network takes {net.config.get('in_channels')} channels and has "
+                         f"{net.config.get('n_actions')} actions; this run's: {rc.in_channels} and {rc.actions().n_actions}")
+    net.eval()
+    return net
+
+
+def clone_decisions(rc: dict) -> int:
+    """Decisions behind a clone of run ``rc`` (a clone file's ``realizability``): its teacher rows,
+    its DAgger rounds' and those of the clone it started from."""
+    return (0 if rc.get("init_clone") else int(rc["train_decisions"])) + \
+        int(rc.get("dagger_rounds", 0)) * int(rc.get("dagger_decisions", 0)) + int(rc.get("prior_decisions", 0))
+
+
 def save_clone(net, rc: RealizabilityConfig, path: Path) -> None:
     """The clone's network, view and action set (``torch.load``-able; written atomically)."""
     import torch
@@ -481,8 +524,7 @@ def export_model(clone_path, model_path) -> Path:
                                                   radius_offsets=tuple(float(o) for o in rc["radius_offsets"])),
                     view_centre="flock" if rc["view"] == "flock-view" else "shepherd")
     digest = hashlib.sha256(clone_path.read_bytes()).hexdigest()[:16]
-    rounds = int(rc.get("dagger_rounds", 0))
-    decisions = int(rc["train_decisions"]) + rounds * int(rc.get("dagger_decisions", 0))
+    decisions = clone_decisions(rc)
     return save_model(model_path, net, env, {"realizability": rc, "clone_file": clone_path.name,
                                              "clone_sha256_16": digest}, digest, decisions)
 
@@ -520,10 +562,15 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
                      view_geometry_angle=agreement(heldout.view_angle, heldout.label % rc.angles, rc)),
         collect_s=t_collect)
     log(f"teacher label changes: {summary['teacher']['label_changes']}")
-    log(f"train: {len(train.label):,} rows, {rc.epochs} epochs of batch {rc.batch}, lr {rc.lr}")
-    net, curve = train_clone(train, heldout, rc, log)
+    if rc.init_clone:
+        net, curve = load_clone(rc.init_clone, rc), []
+        log(f"start: the clone {rc.init_clone} (no training on the {len(train.label):,} teacher rows before "
+            f"the DAgger rounds)")
+    else:
+        log(f"train: {len(train.label):,} rows, {rc.epochs} epochs of batch {rc.batch}, lr {rc.lr}")
+        net, curve = train_clone(train, heldout, rc, log)
     rounds = []
-    for r in range(1, rc.dagger_rounds + 1):
+    for r in range(rc.dagger_first_round, rc.dagger_first_round + rc.dagger_rounds):
         seed = rc.dagger_seed + 100_000 * (r - 1)
         log(f"dagger round {r}: the clone drives {rc.dagger_decisions:,} decisions (seeds {seed}..), the teacher labels")
         t1 = time.perf_counter()
@@ -620,7 +667,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=",".join(d.scenarios), help="scenario kinds, comma separated")
     for name in ("train_decisions", "heldout_decisions", "train_seed", "heldout_seed", "eval_seed", "eval_episodes",
                  "envs", "epochs", "batch", "seed", "max_steps", "angles", "dagger_rounds", "dagger_decisions",
-                 "dagger_seed", "dagger_epochs"):
+                 "dagger_seed", "dagger_epochs", "dagger_first_round"):
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--fear", type=float, default=d.fear)
@@ -631,6 +678,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the teacher's rings about the whole flock or the group the rule pushes")
     p.add_argument("--teacher-param", action="append", default=[], metavar="NAME=VALUE",
                    help="a parameter of the teacher's rule (YAML value), e.g. stop_turn=false; repeatable")
+    p.add_argument("--init-clone", default=None, metavar="CLONE",
+                   help="start from this clone file (an earlier run's clone.pt / clone_roundN.pt) instead of "
+                        "training one on the teacher's rows; with --dagger-first-round after that run's rounds")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--export", nargs=2, metavar=("CLONE", "MODEL"), default=None,
                    help="write the herd model file MODEL of clone file CLONE (clone.pt, clone_roundN.pt) and stop")
@@ -666,7 +716,17 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed, max_steps=args.max_steps, fear=args.fear, frame_skip=args.frame_skip, angles=args.angles,
             radius_offsets=tuple(float(o) for o in args.radius_offsets.split(",") if o.strip()), anchor=args.anchor,
             dagger_rounds=args.dagger_rounds, dagger_decisions=args.dagger_decisions, dagger_seed=args.dagger_seed,
-            dagger_epochs=args.dagger_epochs, teacher_params=tuple(teacher_params))
+            dagger_epochs=args.dagger_epochs, teacher_params=tuple(teacher_params),
+            dagger_first_round=args.dagger_first_round)
+        if args.init_clone:
+            import torch
+
+            try:
+                prior = torch.load(args.init_clone, map_location="cpu", weights_only=False)["realizability"]
+            except Exception as err:  # noqa: BLE001 (a missing, truncated or foreign file)
+                raise ValueError(f"--init-clone {args.init_clone} is not a readable clone file: {err}") from err
+            rc = replace(rc, init_clone=str(args.init_clone), prior_decisions=clone_decisions(prior))
+            load_clone(rc.init_clone, rc)  # refuses a clone of another view or action set
         from herd_sim.controllers import make_controller
 
         make_controller("complex-steering", **dict(rc.teacher_params))  # refuses an unknown or bad parameter

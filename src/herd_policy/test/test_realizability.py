@@ -137,3 +137,37 @@ def test_teacher_parameters_reach_the_rule_and_bad_ones_are_refused(tmp_path, ca
     assert main(["--teacher-param", "stop_tun=false"]) == 2
     assert main(["--teacher-param", "stop_turn"]) == 2
     assert "stop_tun" in capsys.readouterr().err
+
+
+def test_dagger_goes_on_from_an_earlier_runs_clone_on_new_seeds(tmp_path):
+    first = tmp_path / "first"
+    assert main(TINY + ["--view", "flock-view", "--teacher-param", "stop_turn=false", "--dagger-rounds", "1",
+                        "--dagger-decisions", "40", "--dagger-epochs", "1", "--out", str(first)]) == 0
+    more = tmp_path / "more"
+    assert main(TINY + ["--view", "flock-view", "--teacher-param", "stop_turn=false", "--dagger-rounds", "1",
+                        "--dagger-decisions", "40", "--dagger-epochs", "1", "--dagger-first-round", "2",
+                        "--init-clone", str(first / "clone.pt"), "--out", str(more)]) == 0
+    s = json.loads((more / "summary.json").read_text())
+    # no training on the teacher's rows before the rounds: the first curve row is round 2's
+    assert [d["round"] for d in s["dagger"]] == [2] and s["dagger"][0]["seed"] == 2_400_000
+    assert s["curve"][0]["round"] == 2 and s["curve"][0]["rows"] == 96 + s["dagger"][0]["decisions"]
+    assert (more / "clone_round2.pt").exists() and not (more / "clone_round1.pt").exists()
+    assert s["config"]["init_clone"] == str(first / "clone.pt")
+    # the model file counts the decisions of both runs (nominal: teacher rows + rounds x decisions)
+    from herd_policy.model import load_model
+
+    assert s["config"]["prior_decisions"] == 96 + 40
+    assert load_model(more / "model.pt")[1]["decisions"] == 96 + 40 + 40
+
+
+def test_a_clone_of_another_view_or_a_broken_file_is_refused_as_a_start(tmp_path, capsys):
+    out = tmp_path / "v"
+    assert main(TINY + ["--view", "view", "--eval-episodes", "0", "--out", str(out)]) == 0
+    assert main(TINY + ["--view", "view+plan", "--init-clone", str(out / "clone.pt")]) == 2
+    assert "its view is 'view'" in capsys.readouterr().err
+    assert main(TINY + ["--view", "view", "--angles", "8", "--init-clone", str(out / "clone.pt")]) == 2
+    assert "angles" in capsys.readouterr().err
+    (tmp_path / "broken.pt").write_bytes(b"not a clone")
+    assert main(TINY + ["--init-clone", str(tmp_path / "broken.pt")]) == 2
+    assert "not a readable clone file" in capsys.readouterr().err
+    assert main(TINY + ["--dagger-first-round", "0"]) == 2

@@ -186,8 +186,12 @@ def run(args) -> int:
         env["ROS_DOMAIN_ID"] = str(args.domain_id)
     domain = int(env.get("ROS_DOMAIN_ID", "0"))
     sim_params = {"scenario": args.scenario, "seed": args.seed, "episodes": args.episodes, "mode": args.mode,
-                  # State subscribers to wait for: the controller, this bring-up node, and the recorder.
-                  "min_subscribers": 3 if args.record else 2, "shutdown_when_done": True}
+                  # State subscribers to wait for: the controller, the recorder, and this bring-up
+                  # node when it draws pictures (it takes the states only for them); episode
+                  # subscribers: the controller, the recorder and this node, which must see every
+                  # episode's end.
+                  "min_subscribers": 1 + bool(args.record) + bool(args.png),
+                  "min_event_subscribers": 2 + bool(args.record), "shutdown_when_done": True}
     # Only what was given: unset options leave the simulator's own (its config's) values.
     sim_params.update({k: v for k, v in (("max_steps", args.max_steps), ("n_sheep", args.n_sheep),
                                          ("fear", args.fear), ("config", args.sim_config),
@@ -218,9 +222,8 @@ def run(args) -> int:
             statuses[str(v["episode"])] = v
 
     def on_state(msg):
-        # The trajectories are kept for --png only: a long run without pictures keeps no state.
         ep = current["episode"]
-        if ep is None or not args.png:
+        if ep is None:
             return
         pos, _ = m.sheep_from_cloud(msg)
         traces[ep]["centre"].append(pos.mean(axis=0))
@@ -228,13 +231,14 @@ def run(args) -> int:
 
     def on_odom(msg):
         ep = current["episode"]
-        if ep is not None and args.png:
+        if ep is not None:
             traces[ep]["shepherd"].append([msg.pose.pose.position.x, msg.pose.pose.position.y])
 
     node.create_subscription(DiagnosticStatus, topics.EPISODE, on_episode, topics.events())
     node.create_subscription(DiagnosticStatus, topics.CONTROLLER_STATUS, on_controller_status, topics.events())
-    node.create_subscription(PointCloud2, topics.SHEEP_STATE, on_state, 100)
-    node.create_subscription(Odometry, topics.SHEPHERD_ODOM, on_odom, 100)
+    if args.png:  # the states reach this process only for the pictures: a fourth reader of every state costs the loop
+        node.create_subscription(PointCloud2, topics.SHEEP_STATE, on_state, 100)
+        node.create_subscription(Odometry, topics.SHEPHERD_ODOM, on_odom, 100)
     status = 0
     interrupted = {"flag": False}
 

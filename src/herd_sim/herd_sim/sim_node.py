@@ -10,7 +10,8 @@ Modes:
 - ``lockstep``: publish state t, wait for the force whose stamp is t, advance ``frame_skip``
   steps, repeat. Deterministic for a seed. The first state of a run waits (up to
   ``start_timeout_s``) until a controller has subscribed and advertised ``shepherd/force`` (and
-  ``min_subscribers`` state subscribers exist, e.g. 2 with a recorder), then ``settle_s``. An
+  ``min_subscribers`` state subscribers exist, e.g. 2 with a recorder, and ``min_event_subscribers``
+  subscribers of ``episode``, e.g. a bring-up that watches the run), then ``settle_s``. An
   unanswered state is re-sent every ``resend_s`` with the same stamp (controllers answer a stamp
   once); after ``decision_timeout_s`` without an answer the last command is held for one decision
   (counted as a missed decision), and after ``controller_loss_s`` without any answer the episode
@@ -103,6 +104,8 @@ class SimulatorNode(Node):
         duration("controller_loss_s", "lockstep: end the episode after")
         duration("start_timeout_s", "wait this long for a controller")
         self.declare_parameter("min_subscribers", 1, int_range("lockstep: state subscribers to wait for (2 with a recorder)", 0, 100))
+        self.declare_parameter("min_event_subscribers", 0, int_range(
+            "subscribers of the episode events to wait for as well (a supervisor that watches the run)", 0, 100))
         duration("settle_s", "lockstep: pause after the controller appears")
         duration("resend_s", "lockstep: re-send an unanswered state after")
         self.declare_parameter("shutdown_when_done", True, ParameterDescriptor(description="exit after the last episode"))
@@ -131,6 +134,7 @@ class SimulatorNode(Node):
         self.mode = p["mode"]
         self.timeouts = LockstepTimeouts(**{k: float(p[k]) for k in TIMEOUT_RANGES})
         self.min_subscribers = int(p["min_subscribers"])
+        self.min_event_subscribers = int(p["min_event_subscribers"])
         self.shutdown_when_done = bool(p["shutdown_when_done"])
         self.sequence = EpisodeSequence(p["scenario"], int(p["seed"]), int(p["episodes"]), cfg, **options)
 
@@ -326,7 +330,8 @@ class SimulatorNode(Node):
 
     def _controller_present(self) -> bool:
         subscribers = max(self.count_subscribers(t.SHEEP_STATE), self.count_subscribers(t.SHEEP))
-        return self.count_publishers(t.FORCE) > 0 and subscribers >= self.min_subscribers
+        return (self.count_publishers(t.FORCE) > 0 and subscribers >= self.min_subscribers
+                and self.count_subscribers(t.EPISODE) >= self.min_event_subscribers)
 
     def _lockstep_tick(self) -> None:
         if self.finished:

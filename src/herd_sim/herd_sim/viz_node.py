@@ -43,8 +43,8 @@ Parameters (read-only): ``address`` (default 127.0.0.1; 0.0.0.0 serves other mac
 ``port`` (8765; 0 = any free port, logged), ``namespace`` (/herd), ``topics`` (string[]: exactly
 these instead of discovering), ``include_clock`` (false), ``discovery_period`` (s, 0.5),
 ``queue_depth`` (50), ``best_effort_streams`` (true), ``poll_period`` (s, 0.03),
-``latest_only`` (true), ``derived`` (true), ``derive_period`` (s between derived updates, 0.03),
-``trail_period`` (s between trail updates, 0.2), ``trail_points`` (5000).
+``latest_only`` (true), ``derived`` (true), ``derive_period`` (s between derived updates, 0.1),
+``trail_period`` (s between trail updates, 0.5), ``trail_points`` (5000).
 """
 
 from __future__ import annotations
@@ -52,6 +52,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
 import sys
 import threading
 import time
@@ -82,6 +83,9 @@ from herd_sim.bag.schema import SchemaError
 from herd_sim.bag.topics import select_topics
 from herd_sim.messages import grid_to_array, status_values
 from herd_sim.ros_params import float_range, int_range
+DEFAULT_NICE = 10
+"""Niceness the node adds to its priority by default (``--nice``)."""
+
 
 def _never(_msg) -> None:  # the streams node is never spun: its subscriptions are taken from
     raise AssertionError("viz_streams is not spun")
@@ -143,9 +147,9 @@ class VizNode(Node):
             description="per poll, forward only the newest message of each streamed topic (false: every one)", **ro))
         self.declare_parameter("derived", True, ParameterDescriptor(
             description="serve viz/metrics, viz/trail/*, viz/subgoal", **ro))
-        self.declare_parameter("derive_period", 0.03,
+        self.declare_parameter("derive_period", 0.1,
                                float_range("seconds between derived updates", 0.0, 10.0, read_only=True))
-        self.declare_parameter("trail_period", 0.2,
+        self.declare_parameter("trail_period", 0.5,
                                float_range("seconds between trail updates", 0.0, 60.0, read_only=True))
         self.declare_parameter("trail_points", 5000,
                                int_range("points per trail (the latest)", 2, 1000000, read_only=True))
@@ -491,12 +495,21 @@ _TYPES = {"sheep": "geometry_msgs/msg/PoseArray", "shepherd": "geometry_msgs/msg
           "goal": "geometry_msgs/msg/PointStamped", "episode": "diagnostic_msgs/msg/DiagnosticStatus"}
 
 
-def _cli_overrides(argv: list[str]) -> list[Parameter]:
+def _cli_overrides(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="viz", description=__doc__.split("\n")[0])
     parser.add_argument("--port", type=int, help=f"WebSocket port (default {viz.DEFAULT_PORT}; 0: any free)")
     parser.add_argument("--address", help="interface to listen on (default 127.0.0.1)")
     parser.add_argument("--namespace", help="namespace to serve (default /herd)")
+    parser.add_argument("--nice", type=int, default=DEFAULT_NICE,
+                        help=f"niceness added to this process's scheduling priority (default {DEFAULT_NICE}; "
+                             "0: the shell's). A display yields the CPU to the control loop")
     args = parser.parse_args(argv)
+    if not 0 <= args.nice <= 19:
+        parser.error(f"--nice must be in [0, 19], got {args.nice}")
+    return args
+
+
+def _parameters(args: argparse.Namespace) -> list[Parameter]:
     out = []
     if args.port is not None:
         out.append(Parameter("port", Parameter.Type.INTEGER, args.port))
@@ -509,12 +522,17 @@ def _cli_overrides(argv: list[str]) -> list[Parameter]:
 
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
+    cli = _cli_overrides(rclpy.utilities.remove_ros_args(argv)[1:])
+    if cli.nice:
+        # Before rclpy.init: DDS's threads inherit it. On a machine with fewer cores than busy
+        # processes the lockstep loop's hand-overs (simulator -> controller -> simulator) then
+        # never wait behind this node's receiving and forwarding (bench/bench_viz.py).
+        os.nice(cli.nice)
     rclpy.init(args=argv)
     node = None
     status = 0
     try:
-        overrides = _cli_overrides(rclpy.utilities.remove_ros_args(argv)[1:])
-        node = VizNode(parameter_overrides=overrides)
+        node = VizNode(parameter_overrides=_parameters(cli))
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -138,3 +138,29 @@ def test_a_realtime_answer_to_an_earlier_episodes_state_never_drives_the_next(re
     node._on_force(new)
     assert np.array_equal(node.command, [1.0, -1.0])
     assert node._counts["answers_received"] == 2
+
+
+def test_the_start_waits_for_the_episode_subscribers_it_is_told_of():
+    """``min_event_subscribers``: a supervisor (the bring-up) that watches only the episode events
+    is waited for like a state subscriber, so that it sees every episode's end."""
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.parameter import Parameter
+
+    from herd_sim import topics
+    from herd_sim.sim_node import SimulatorNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=232)
+    try:
+        node = SimulatorNode(context=ctx, parameter_overrides=[
+            Parameter("scenario", value="open"), Parameter("min_subscribers", value=0),
+            Parameter("min_event_subscribers", value=1), Parameter("shutdown_when_done", value=False)])
+        counts = {topics.FORCE: 1, topics.EPISODE: 0}
+        node.count_publishers = lambda name: counts.get(name, 0)
+        node.count_subscribers = lambda name: counts.get(name, 0)
+        assert not node._controller_present()  # a controller, but nobody watching the episodes yet
+        counts[topics.EPISODE] = 1
+        assert node._controller_present()
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
