@@ -189,9 +189,11 @@ def run(args) -> int:
                   # State subscribers to wait for: the controller, the recorder, and this bring-up
                   # node when it draws pictures (it takes the states only for them); episode
                   # subscribers: the controller, the recorder and this node, which must see every
-                  # episode's end.
+                  # episode's end, and the viz (it takes every latched topic: without it in the
+                  # count, the viz could stand in for this node).
                   "min_subscribers": 1 + bool(args.record) + bool(args.png),
-                  "min_event_subscribers": 2 + bool(args.record), "shutdown_when_done": True}
+                  "min_event_subscribers": 2 + bool(args.record) + (args.viz is not None),
+                  "shutdown_when_done": True}
     # Only what was given: unset options leave the simulator's own (its config's) values.
     sim_params.update({k: v for k, v in (("max_steps", args.max_steps), ("n_sheep", args.n_sheep),
                                          ("fear", args.fear), ("config", args.sim_config),
