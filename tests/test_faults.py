@@ -586,7 +586,10 @@ def test_a_second_controller_on_the_force_topic_never_makes_a_decision_count_twi
         d = ns // d_ns
         # From decision 5 (both controllers' answers reach the simulator by then) to half of
         # the episode (its answers are in long before the last decision ends the run).
-        if first_rogue <= d < last_rogue and ns % d_ns == 0:
+        # Only once the test's force publisher has discovered the simulator's subscription: an
+        # answer published before the two matched never reaches the simulator, which then counts
+        # fewer refused answers than the test sent (seen in CI: 23 for 25).
+        if first_rogue <= d < last_rogue and ns % d_ns == 0 and rogue.pub.get_subscription_count() >= 2:
             return [(0.0, ns, rogue_force)]
         return []
 
@@ -640,7 +643,8 @@ def test_a_second_controller_on_the_force_topic_never_makes_a_decision_count_twi
         who, ref = made[0]
         wins[who] += 1
     rogue_answers = len(rogue.sent)
-    assert rogue_answers == last_rogue - first_rogue
+    # (every decision of the window once the simulator was matched, which it is within a few)
+    assert (last_rogue - first_rogue) // 2 <= rogue_answers <= last_rogue - first_rogue, rogue_answers
     rule_answers = sum(1 for ns in stamps[:-1] for mine, _ in rogue.answers.get(ns, []) if not mine)
     _assert_summary_is(end, ref.results()[0])
     assert int(end["missed_decisions"]) == 0
