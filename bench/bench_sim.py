@@ -1,7 +1,9 @@
-"""Simulator throughput: steps/s for 1 env and for 64 / 256 batched envs, 3 and 30 sheep.
+"""Simulator throughput: steps/s for 1 env and for 64 / 256 batched envs, 3 to 30 sheep.
 
-Usage: python bench/bench_sim.py [--seconds S] [--scenes filter-0,open]. Prints env-steps/s and
-the batched/single ratio (the issue's target: >= 50x at 3 sheep with 64 envs) per scene:
+Usage: python bench/bench_sim.py [--seconds S] [--scenes filter-0,open] [--sheep 3,8,15,30].
+Prints env-steps/s and the batched/single ratio per scene, and two targets: >= 50x the single
+env at 3 sheep with 64 envs; a step of 30 sheep x 64 envs costs <= 3x the 3-sheep step
+(issue 27, bigger flocks), per scene:
 filter-0 with the flock in its obstacle-dense start corner (every sheep casts its obstacle ray:
 the worst case) and open (walls only).
 """
@@ -47,11 +49,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=2.0, help="measuring time per configuration")
     ap.add_argument("--scenes", default="filter-0,open")
+    ap.add_argument("--sheep", default="3,8,15,30", help="flock sizes, comma separated (3 and 30 for the targets)")
     args = ap.parse_args()
+    sizes = [int(v) for v in args.sheep.split(",") if v.strip()]
+    batch64: dict = {}
     print(f"{'scene':>9} {'sheep':>5} {'envs':>5} {'env-steps/s':>12} {'vs 1 env':>9}")
     target = {}
     for scene in args.scenes.split(","):
-        for n in (3, 30):
+        for n in sizes:
             single = measure(1, n, args.seconds, scene)
             print(f"{scene:>9} {n:>5} {1:>5} {single:>12,.0f} {1.0:>8.1f}x")
             for b in (64, 256):
@@ -59,8 +64,15 @@ def main() -> None:
                 print(f"{scene:>9} {n:>5} {b:>5} {rate:>12,.0f} {rate / single:>8.1f}x")
                 if n == 3 and b == 64:
                     target[scene] = rate / single
+                if b == 64:
+                    batch64[(scene, n)] = rate
     for scene, ratio in target.items():
         print(f"target {scene}: 3 sheep, 64 envs >= 50x the single env: {'PASS' if ratio >= 50 else 'FAIL'} ({ratio:.1f}x)")
+    for scene in args.scenes.split(","):
+        if (scene, 3) in batch64 and (scene, 30) in batch64:
+            cost = batch64[(scene, 3)] / batch64[(scene, 30)]  # time per step, 30 sheep over 3
+            print(f"target {scene}: a 30-sheep step of 64 envs <= 3x the 3-sheep one: "
+                  f"{'PASS' if cost <= 3 else 'FAIL'} ({cost:.2f}x)")
 
 
 if __name__ == "__main__":
