@@ -324,6 +324,12 @@ def main(args=None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # SIGINT shuts the context down from rclpy's signal handler; when that lands while spin
+        # takes a message or builds its wait set, rclpy raises (RuntimeError, RCLError) instead
+        # of ExternalShutdownException: a requested stop too (as the simulator and controllers).
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -396,6 +396,13 @@ def main(args=None):
         # A bad parameter (or scenario option): refuse to start, with the reason.
         print(f"simulator: error: {err}", file=sys.stderr)
         code = 2
+    except Exception:
+        # SIGINT shuts the context down from rclpy's signal handler; when that lands while spin
+        # takes a message or builds its wait set, rclpy raises (RuntimeError from take_message,
+        # RCLError "context not valid") instead of ExternalShutdownException (seen in
+        # tests/test_faults.py in CI): a requested stop too. The controller node does the same.
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
