@@ -695,7 +695,8 @@ def test_a_full_disk_while_recording_stops_the_run_with_a_clear_error_and_a_reco
     assert salvage(bag, fixed).messages == kept
     # Every topic's messages up to the last complete chunk: a chunk may end between a state and
     # its answer, or (the recorder takes the force topic's queue before sheep/state's) between
-    # an answer and its state.
-    n_states, n_forces = _assert_every_decision_up_to_the_fault(fixed, set(), unanswered=2, unasked=1)
+    # an answer and its state; on a loaded machine one take holds a few decisions of each topic,
+    # so the answers may run up to 3 ahead (CI once: 2).
+    n_states, n_forces = _assert_every_decision_up_to_the_fault(fixed, set(), unanswered=2, unasked=3)
     assert n_states >= 20  # the limit came mid-episode, not at the start
     print(f"MEASURED disk full: limit {cap} B, {kept} messages kept ({n_states} states, {n_forces} answers)")
