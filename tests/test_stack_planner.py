@@ -55,7 +55,10 @@ def assert_equal_run(ep, ref):
 def test_the_shipped_dqn_with_the_planner_node_succeeds_on_filter1_seed0_in_612_steps(tmp_path):
     from herd_policy.controller import DQNController
 
-    proc, summary, _ = bringup(tmp_path, "--controller", "dqn", "--scenario", "filter-1", "--seed", "0")
+    # (a planner timeout above CI's worst field latency: the DQN's model loading and the planner's
+    # field share the cores; at the default 1.5 s the field once came 0.35 s late, a fallback)
+    proc, summary, _ = bringup(tmp_path, "--controller", "dqn", "--scenario", "filter-1", "--seed", "0",
+                               "--param", "planner_timeout_s:=10.0")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (ep,) = summary["episodes"]
     assert (ep["status"], ep["steps"], ep["planner_source"]) == ("success", "612", "node")

@@ -116,7 +116,8 @@ def stack():
     listener = Listener(DOMAIN)
     procs = []
     try:
-        viz = Proc([_exe("herd_sim", "viz"), "--port", "0"], env)
+        # derived values at ~33 Hz (default 10 Hz): enough metrics within the short lockstep episode
+        viz = Proc([_exe("herd_sim", "viz"), "--port", "0", "--ros-args", "-p", "derive_period:=0.03"], env)
         procs.append(viz)
         ctl = Proc([_exe("herd_sim", "controller"), "simple", "--ros-args", "-p", "planner:=inprocess"], env)
         procs.append(ctl)
