@@ -34,6 +34,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from herd_sim.soak import running, start_time
+
 # Every wait in a test is bounded; this is the backstop for the whole test (fixtures included).
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(180)]
 
@@ -53,20 +55,7 @@ def _exe(pkg, name):
     return str(Path(get_package_prefix(pkg)) / "lib" / pkg / name)
 
 
-def _start_time(pid: int) -> str | None:
-    """The process's start time (clock ticks since boot): tells a pid from a reused one."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
-    except (OSError, IndexError):
-        return None
-
-
-def _running(pid: int, started: str | None) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z" and _start_time(pid) == started
+# (a pid's start time tells it from a reused one: herd_sim.soak's helpers)
 
 
 class Harness:
@@ -87,7 +76,7 @@ class Harness:
             proc = subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, env=self.env,
                                     start_new_session=True, **popen)
         self.procs[name], self.logs[name] = proc, log
-        self.pids[name] = (proc.pid, _start_time(proc.pid))
+        self.pids[name] = (proc.pid, start_time(proc.pid))
         return proc
 
     def bringup(self, out: Path, *args, **popen) -> subprocess.Popen:
@@ -108,7 +97,7 @@ class Harness:
             time.sleep(0.05)
         assert expected <= set(pids), f"the bring-up started {sorted(pids)}, not {sorted(expected)}"
         for name, pid in pids.items():
-            self.pids.setdefault(name, (pid, _start_time(pid)))
+            self.pids.setdefault(name, (pid, start_time(pid)))
             self.logs.setdefault(name, out / f"{name}.log")
         return pids
 
@@ -117,7 +106,7 @@ class Harness:
         return path.read_text(errors="replace") if path is not None and path.exists() else ""
 
     def alive(self) -> list[str]:
-        return [f"{n} (pid {pid})" for n, (pid, started) in self.pids.items() if _running(pid, started)]
+        return [f"{n} (pid {pid})" for n, (pid, started) in self.pids.items() if running(pid, started)]
 
     def wait_gone(self, timeout: float = 10.0) -> list[str]:
         """Reap the test's own children; the names of processes still running after ``timeout``."""
@@ -140,7 +129,7 @@ class Harness:
     def kill_all(self) -> None:
         """SIGKILL whatever is left of what this test started (by pid, never by name)."""
         for name, (pid, started) in self.pids.items():
-            if _running(pid, started):
+            if running(pid, started):
                 try:
                     os.killpg(pid, signal.SIGKILL) if name in self.procs else os.kill(pid, signal.SIGKILL)
                 except ProcessLookupError:

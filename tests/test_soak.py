@@ -19,25 +19,15 @@ from pathlib import Path
 
 import pytest
 
+from herd_sim.soak import running, start_time
+
 pytestmark = [pytest.mark.ros, pytest.mark.timeout(240)]
 
 DOMAIN = 232
 EPISODES = 50
 
 
-def _start_time(pid: int) -> str | None:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19]
-    except (OSError, IndexError):
-        return None
-
-
-def _running(pid: int, started: str | None) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except (OSError, IndexError):
-        return False
-    return state != "Z" and _start_time(pid) == started
+# (a pid's start time tells it from a reused one: herd_sim.soak's helpers)
 
 
 def _herd_process(pid: int) -> bool:
@@ -46,7 +36,7 @@ def _herd_process(pid: int) -> bool:
         cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
     except OSError:
         return False
-    return _running(pid, _start_time(pid)) and "herd" in cmdline
+    return running(pid, start_time(pid)) and "herd" in cmdline
 
 
 def _print_logs(out: Path, stdout: str) -> None:
@@ -65,7 +55,7 @@ def test_a_50_episode_soak_keeps_every_guarantee(tmp_path):
     with open(log, "w") as f:
         proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, start_new_session=True,
                                 env=dict(os.environ, PYTHONUNBUFFERED="1"))
-    started = _start_time(proc.pid)
+    started = start_time(proc.pid)
     t0 = time.monotonic()
     try:
         rc = proc.wait(timeout=200)
@@ -84,7 +74,7 @@ def test_a_50_episode_soak_keeps_every_guarantee(tmp_path):
     except (OSError, ValueError):
         pass
     report = json.loads((out / "soak.json").read_text()) if (out / "soak.json").exists() else None
-    left = [f"soak (pid {proc.pid})"] if _running(proc.pid, started) else []
+    left = [f"soak (pid {proc.pid})"] if running(proc.pid, started) else []
     deadline = time.monotonic() + 10
     while True:  # the soak checked them by start time too; here: a live pid still running a herd program
         left_children = [f"{name} (pid {pid})" for name, pid in children.items() if _herd_process(pid)]

@@ -450,7 +450,7 @@ def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=p
 
 
 def load_clone(path, rc: RealizabilityConfig):
-    """The network of a clone file, checked against ``rc``'s view and action set."""
+    """(network, its run's settings) of a clone file, checked against ``rc``'s view and action set."""
     import torch
 
     from herd_policy.network import QNetwork
@@ -470,7 +470,7 @@ def load_clone(path, rc: RealizabilityConfig):
         raise ValueError(f"{path}: its network takes {net.config.get('in_channels')} channels and has "
                          f"{net.config.get('n_actions')} actions; this run's: {rc.in_channels} and {rc.actions().n_actions}")
     net.eval()
-    return net
+    return net, theirs
 
 
 def clone_decisions(rc: dict) -> int:
@@ -563,7 +563,7 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
         collect_s=t_collect)
     log(f"teacher label changes: {summary['teacher']['label_changes']}")
     if rc.init_clone:
-        net, curve = load_clone(rc.init_clone, rc), []
+        (net, _), curve = load_clone(rc.init_clone, rc), []
         log(f"start: the clone {rc.init_clone} (no training on the {len(train.label):,} teacher rows before "
             f"the DAgger rounds)")
     else:
@@ -719,14 +719,8 @@ def main(argv: list[str] | None = None) -> int:
             dagger_epochs=args.dagger_epochs, teacher_params=tuple(teacher_params),
             dagger_first_round=args.dagger_first_round)
         if args.init_clone:
-            import torch
-
-            try:
-                prior = torch.load(args.init_clone, map_location="cpu", weights_only=False)["realizability"]
-            except Exception as err:  # noqa: BLE001 (a missing, truncated or foreign file)
-                raise ValueError(f"--init-clone {args.init_clone} is not a readable clone file: {err}") from err
+            _, prior = load_clone(args.init_clone, rc)  # refuses a clone of another view or action set
             rc = replace(rc, init_clone=str(args.init_clone), prior_decisions=clone_decisions(prior))
-            load_clone(rc.init_clone, rc)  # refuses a clone of another view or action set
         from herd_sim.controllers import make_controller
 
         make_controller("complex-steering", **dict(rc.teacher_params))  # refuses an unknown or bad parameter

@@ -495,7 +495,7 @@ _TYPES = {"sheep": "geometry_msgs/msg/PoseArray", "shepherd": "geometry_msgs/msg
           "goal": "geometry_msgs/msg/PointStamped", "episode": "diagnostic_msgs/msg/DiagnosticStatus"}
 
 
-def _cli_overrides(argv: list[str]) -> argparse.Namespace:
+def _cli_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="viz", description=__doc__.split("\n")[0])
     parser.add_argument("--port", type=int, help=f"WebSocket port (default {viz.DEFAULT_PORT}; 0: any free)")
     parser.add_argument("--address", help="interface to listen on (default 127.0.0.1)")
@@ -522,7 +522,7 @@ def _parameters(args: argparse.Namespace) -> list[Parameter]:
 
 def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
-    cli = _cli_overrides(rclpy.utilities.remove_ros_args(argv)[1:])
+    cli = _cli_args(rclpy.utilities.remove_ros_args(argv)[1:])
     if cli.nice:
         # Before rclpy.init: DDS's threads inherit it. On a machine with fewer cores than busy
         # processes the lockstep loop's hand-overs (simulator -> controller -> simulator) then
