@@ -29,7 +29,7 @@ link_radius: 0.0
 min_radius: 10.0
 # px: M1 is the first roadmap path node farther than this from C (5 m); M2 the next node farther
 # than this beyond M1.
-milestone_distance: 25.0
+milestone_distance: null  # px; null = the planner's (herd_planner planner.yaml, 25 px = 5 m)
 # With several groups, push the group nearest the shepherd to the largest group's centre.
 collect: true
 # Link two sheep only when the segment between them is free (a wall splits a group).

@@ -36,4 +36,4 @@ noise: 0.3
 # which has no obstacles); the shepherd itself always routes around obstacles.
 use_milestones: false
 # px, as for the rules (only with use_milestones).
-milestone_distance: 25.0
+milestone_distance: null  # px; null = the planner's (herd_planner planner.yaml, 25 px = 5 m)

@@ -29,6 +29,7 @@ import numpy as np
 
 from herd_sim.control import Observation
 from herd_sim.params import SimConfig
+from herd_sim.world import World
 from herd_baselines.navigation import PlannerRoadmap, RoadmapQuery, roadmap_for
 from herd_baselines.params import NavigationParams
 from herd_baselines.steering import Steering, unit
@@ -124,7 +125,7 @@ class RuleController:
         self.space = None
         self.roadmap: RoadmapQuery | None = None
         self.goal = np.zeros(2)
-        self.goal_radius = 25.0
+        self.goal_radius = World.goal_radius  # the default goal, until an episode names its own
         self.rng = np.random.default_rng(0)
         self.mode = "idle"
         self.mode_counts: Counter = Counter()
@@ -195,7 +196,6 @@ class RuleController:
         if self.space is None:
             log.warning("%s: act() before reset(); assuming an open %s x %s world",
                         self.name, self.cfg.world.size, self.cfg.world.size)
-            from herd_sim.world import World
             self.reset(World(self.cfg.world.size, self.cfg.world.size, (), obs.goal, obs.goal_radius), self.cfg, 0)
         plan = self.plan(obs)
         self.target = np.asarray(plan.target, dtype=np.float64).copy()

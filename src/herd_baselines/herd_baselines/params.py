@@ -50,6 +50,15 @@ def check_choice(name: str, value: Any, choices: tuple[str, ...]) -> None:
         raise ValueError(f"{name} = {value!r} is not allowed: choose one of {', '.join(choices)}")
 
 
+def _resolve_milestone_distance(params) -> None:
+    """A rule's unset ``milestone_distance`` is the planner's: one value for the planner node's
+    field and every rule (its home is herd_planner's PlannerParams / planner.yaml)."""
+    if params.milestone_distance is None:
+        from herd_planner.params import PlannerParams
+
+        object.__setattr__(params, "milestone_distance", PlannerParams().milestone_distance)
+
+
 STEERING_LAWS = ("arrive", "direct")
 
 
@@ -100,9 +109,9 @@ class SimpleRuleParams(NavigationParams):
     SimConfig passed to ``reset`` (25 px by default)."""
     min_radius: float = 10.0
     """px: floor of the group radius R (FACTS ``R >= 2``, read as 2 m)."""
-    milestone_distance: float = 25.0
-    """px: M1 is the first roadmap path node farther than this from C (5 m); M2 the next node
-    farther than this beyond M1."""
+    milestone_distance: float | None = None
+    """px: M1 is the first roadmap path node farther than this from C; M2 the next node farther
+    than this beyond M1. None: the planner's (``herd_planner.params.PlannerParams``, 25 px = 5 m)."""
     collect: bool = True
     """With several groups, push the group nearest the shepherd to the largest group's centre."""
     line_of_sight: bool = True
@@ -112,6 +121,7 @@ class SimpleRuleParams(NavigationParams):
         super().__post_init__()
         check_number("link_radius", self.link_radius, 0.0, 250.0)
         check_number("min_radius", self.min_radius, 0.0, 100.0)
+        _resolve_milestone_distance(self)
         check_number("milestone_distance", self.milestone_distance, 1.0, 250.0)
         check_bool("collect", self.collect)
         check_bool("line_of_sight", self.line_of_sight)
@@ -200,8 +210,8 @@ class StrombomParams(NavigationParams):
     use_milestones: bool = False
     """Drive towards the roadmap milestone M1 instead of straight at the goal (not in the
     original, which has no obstacles); the shepherd itself always routes around obstacles."""
-    milestone_distance: float = 25.0
-    """px, as for the rules (only with use_milestones)."""
+    milestone_distance: float | None = None
+    """px, as for the rules (only with use_milestones); None: the planner's."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -210,4 +220,5 @@ class StrombomParams(NavigationParams):
         check_number("speed_ratio", self.speed_ratio, 0.0, 100.0, low_open=True)
         check_number("noise", self.noise, 0.0, 10.0)
         check_bool("use_milestones", self.use_milestones)
+        _resolve_milestone_distance(self)
         check_number("milestone_distance", self.milestone_distance, 1.0, 250.0)

@@ -209,6 +209,17 @@ def test_shipped_yaml_files_are_the_defaults():
         assert load_params(cls, path) == cls()
 
 
+def test_an_unset_milestone_distance_is_the_planners():
+    """One home: the rules' YAMLs leave it null, and null is herd_planner's PlannerParams value."""
+    from herd_planner.params import PlannerParams
+
+    for cls in (SimpleRuleParams, ComplexRuleParams, StrombomParams):
+        assert cls().milestone_distance == PlannerParams().milestone_distance == 25.0
+        assert cls(milestone_distance=40.0).milestone_distance == 40.0
+        with pytest.raises(ValueError, match="milestone_distance"):
+            cls(milestone_distance=0.0)
+
+
 def test_the_rules_are_installed_under_their_names():
     """herd_baselines' setup.py declares them in the herd.controllers entry-point group."""
     assert set(NAMES) <= set(available())

@@ -89,8 +89,10 @@ class RealizabilityConfig:
     lr: float = 2.5e-4
     seed: int = 0
     """torch initialisation and batch order."""
-    max_steps: int = 5000
-    fear: float = 15.0
+    max_steps: int | None = None
+    """Step limit per episode (None: the sim config's ``episode.max_steps``)."""
+    fear: float | None = None
+    """Fear coefficient, fixed for every episode (None: the sim config's ``sheep.fear``)."""
     frame_skip: int | None = None
     """Decision period in simulation steps (None: the sim config's, 5)."""
     angles: int = 16
@@ -157,8 +159,11 @@ class RealizabilityConfig:
 
     def sim_config(self):
         from herd_sim.evaluate import build_config
+        from herd_sim.params import SimConfig
 
-        cfg = build_config(max_steps=self.max_steps, fear=self.fear)
+        base = SimConfig()  # the one home of the defaults; fear is fixed here, never drawn
+        cfg = build_config(max_steps=base.episode.max_steps if self.max_steps is None else self.max_steps,
+                           fear=base.sheep.fear if self.fear is None else self.fear)
         return cfg if self.frame_skip is None else cfg.replace(episode={"frame_skip": self.frame_skip})
 
 
@@ -666,11 +671,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--view", default=d.view, choices=VIEWS)
     p.add_argument("--scenario", default=",".join(d.scenarios), help="scenario kinds, comma separated")
     for name in ("train_decisions", "heldout_decisions", "train_seed", "heldout_seed", "eval_seed", "eval_episodes",
-                 "envs", "epochs", "batch", "seed", "max_steps", "angles", "dagger_rounds", "dagger_decisions",
+                 "envs", "epochs", "batch", "seed", "angles", "dagger_rounds", "dagger_decisions",
                  "dagger_seed", "dagger_epochs", "dagger_first_round"):
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     p.add_argument("--lr", type=float, default=d.lr)
-    p.add_argument("--fear", type=float, default=d.fear)
+    p.add_argument("--max-steps", type=int, default=None, help="step limit (default: the sim config's)")
+    p.add_argument("--fear", type=float, default=None, help="fear, fixed (default: the sim config's sheep.fear)")
     p.add_argument("--frame-skip", type=int, default=None, help="decision period in steps (default: the sim config's)")
     p.add_argument("--radius-offsets", default=",".join(str(o) for o in d.radius_offsets),
                    help="px beyond the flock radius, comma separated")

@@ -386,12 +386,13 @@ def _wait_for_publisher(node, stack: Stack, topic: str, timeout_s: float) -> boo
 
 
 def main(argv=None) -> int:
-    from herd_sim.controllers import available
+    from herd_sim.controllers import DEFAULT_CONTROLLER, available
 
     installed = available()
+    default = DEFAULT_CONTROLLER if DEFAULT_CONTROLLER in installed else None
     ap = argparse.ArgumentParser(prog="bringup", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--controller", choices=installed, default="dqn" if "dqn" in installed else None,
-                    required="dqn" not in installed, help="an installed controller (default: dqn)")
+    ap.add_argument("--controller", choices=installed, default=default, required=default is None,
+                    help=f"an installed controller (default: {DEFAULT_CONTROLLER}, where installed)")
     ap.add_argument("--model", default=None,
                     help="the controller node's model parameter (the policy node's default: its shipped model)")
     ap.add_argument("--fallback", default="", metavar="RULE",

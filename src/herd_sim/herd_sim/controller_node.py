@@ -37,7 +37,7 @@ Parameters (all read-only, checked at start-up; a bad value stops the node with 
 ``controller`` (registered name), ``params_file`` (controller YAML; empty = the providing
 package's config/<controller>.yaml), ``sim_config`` (herd_sim YAML; empty = defaults), ``seed``
 (used when the episode names none), ``velocity_source`` (state | estimate), ``planner`` (node |
-inprocess), ``planner_timeout_s`` (default 1.5 s). A parameter given on
+inprocess), ``planner_timeout_s`` (default ``controller_shell.PLANNER_TIMEOUT_S``, 1.5 s). A parameter given on
 the command line that the node does not declare is refused too (a typo never goes unnoticed).
 """
 
@@ -60,7 +60,7 @@ from sensor_msgs.msg import PointCloud2
 from herd_sim import messages as m
 from herd_sim import topics
 from herd_sim import planning
-from herd_sim.controller_shell import VELOCITY_SOURCES, ControllerShell, Decision
+from herd_sim.controller_shell import PLANNER_TIMEOUT_S, VELOCITY_SOURCES, ControllerShell, Decision
 from herd_sim.controllers import available, default_params_file, make_controller, node_class
 from herd_sim.params import load_config
 from herd_sim.worldmodel import FreeSpace
@@ -107,7 +107,7 @@ class ControllerNode(Node):
             description="state: sheep/state + shepherd/odom (exact); estimate: sheep + shepherd, finite differences", **ro))
         self.declare_parameter("planner", "node", ParameterDescriptor(
             description="node: the planner node's geodesic field (waited for per episode); inprocess: own roadmap", **ro))
-        self.declare_parameter("planner_timeout_s", 1.5, ParameterDescriptor(
+        self.declare_parameter("planner_timeout_s", PLANNER_TIMEOUT_S, ParameterDescriptor(
             description="planner:=node: wait this long (s, 0..60) at an episode start for the field, then plan "
                         "in-process", dynamic_typing=True, **ro))
         name = self.get_parameter("controller").value

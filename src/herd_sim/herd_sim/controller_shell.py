@@ -55,6 +55,7 @@ import numpy as np
 from herd_sim.control import Observation
 from herd_sim.params import SimConfig
 from herd_sim.planning import PLANNER_MODES, PlannerField, PlannerFieldUser, goal_key, raster_key
+from herd_sim.world import World
 from herd_sim.worldmodel import FreeSpace, MapWorld
 
 FIELD_CACHE = 4
@@ -97,6 +98,11 @@ class VelocityEstimator:
         return vel
 
 
+
+PLANNER_TIMEOUT_S = 1.5
+"""Default wait (s) at an episode start for the planner node's field (``planner="node"``); the
+controller node's ``planner_timeout_s`` parameter defaults to it."""
+
 class ControllerShell:
     """State collector + controller driver (see the module docstring).
 
@@ -106,7 +112,7 @@ class ControllerShell:
     """
 
     def __init__(self, controller, cfg: SimConfig | None = None, seed: int = 0, velocity_source: str = "state",
-                 planner: str = "inprocess", planner_timeout_s: float = 1.5, clock=time.monotonic):
+                 planner: str = "inprocess", planner_timeout_s: float = PLANNER_TIMEOUT_S, clock=time.monotonic):
         if velocity_source not in VELOCITY_SOURCES:
             raise ValueError(f"velocity_source = {velocity_source!r} is not allowed: choose one of {', '.join(VELOCITY_SOURCES)}")
         if planner not in PLANNER_MODES:
@@ -130,7 +136,7 @@ class ControllerShell:
         self.velocity_source = velocity_source
         self.space: FreeSpace | None = None
         self.goal: np.ndarray | None = None
-        self.goal_radius = 25.0
+        self.goal_radius = World.goal_radius  # the default goal, until an episode names its own
         self.episode_key: tuple | None = None
         self.episode_seed: int | None = None
         self._needs_reset = True

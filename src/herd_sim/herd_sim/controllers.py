@@ -29,6 +29,9 @@ from typing import Any
 
 CONTROLLER_GROUP = "herd.controllers"
 NODE_GROUP = "herd.controller_nodes"
+DEFAULT_CONTROLLER = "dqn"
+"""What the bring-up and the launch file run when no controller is named (the shipped learned
+shepherd), where a package provides it; without it a controller must be named."""
 
 _RUNTIME: dict[str, str] = {}
 

@@ -38,14 +38,9 @@ from pathlib import Path
 
 import numpy as np
 
+from herd_sim.paper_results import headline_success, load_paper
 from herd_sim.progress import progress
 
-PAPER_SUCCESS = {  # FACTS.md, "Results to beat", fear 15
-    ("filter-0", "simple"): 0.13, ("filter-0", "complex"): 0.35,
-    ("filter-1", "simple"): 0.36, ("filter-1", "complex"): 0.60,
-    ("fences-4-fixed", "simple"): 0.06, ("fences-4-fixed", "complex"): 0.37,
-    ("filter-0", "dqn"): 0.74, ("filter-1", "dqn"): 0.96, ("fences-4-fixed", "dqn"): 0.46,  # the paper's learned
-}
 
 
 def build_config(max_steps: int | None = None, fear: float | None = None, n_sheep: int | None = None,
@@ -138,6 +133,7 @@ def summarize(rows: list[dict]) -> list[dict]:
         if k not in keys:
             keys.append(k)
     out = []
+    paper = load_paper()
     for scenario, name in keys:
         sel = [r for r in rows if r["scenario"] == scenario and r["controller"] == name]
         succ = [r for r in sel if r["status"] == "success"]
@@ -154,7 +150,7 @@ def summarize(rows: list[dict]) -> list[dict]:
                         path_success_mean_m=p_s[0], path_success_std_m=p_s[1],
                         stop_turns=int(sum(r.get("stop_turns", 0) for r in sel)),
                         statuses=dict(Counter(r["status"] for r in sel)), modes=dict(modes),
-                        paper_success=PAPER_SUCCESS.get((scenario, name))))
+                        paper_success=headline_success(paper, scenario, name)))
     return out
 
 

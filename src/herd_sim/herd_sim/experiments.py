@@ -38,6 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
+from herd_sim.paper_results import config_file as _config_file, load_paper, paper_value
+from herd_sim.params import SimConfig
 from herd_sim.progress import progress as _progress  # episodes, rate, ETA on a terminal only
 
 SCENARIO_OPTIONS = ("gaps", "density")
@@ -61,7 +63,8 @@ class Setting:
     options: dict = field(default_factory=dict)
     sheep: dict = field(default_factory=dict)
     randomization: dict = field(default_factory=dict)
-    max_steps: int = 5000
+    max_steps: int = field(default_factory=lambda: SimConfig().episode.max_steps)
+    """Step limit (a suite's experiment states its own; default: the sim config's)."""
     runs: int = 100
     seed: int = 0
 
@@ -81,18 +84,6 @@ class Setting:
 def suites_file() -> Path:
     """``share/herd_sim/config/suites.yaml`` (installed, else the source tree's)."""
     return _config_file("suites.yaml")
-
-
-def _config_file(name: str) -> Path:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        p = Path(get_package_share_directory("herd_sim")) / "config" / name
-        if p.is_file():
-            return p
-    except Exception:  # noqa: BLE001 - no ament index (plain pytest): the source tree copy
-        pass
-    return Path(__file__).resolve().parent.parent / "config" / name
 
 
 def _suite_data(name: str, source: Path) -> dict:
@@ -164,7 +155,7 @@ def load_suite(name_or_path: str) -> list[Setting]:
                 options = {k: v for k, v in point.items() if k in SCENARIO_OPTIONS}
                 sheep = {**(exp.get("sheep") or {}), **{k: float(v) for k, v in point.items() if k in COEFFICIENTS}}
                 settings.append(Setting(exp["name"], sc, x_name, point.get(x_name), options, sheep,
-                                        dict(exp.get("randomization") or {}), int(exp.get("max_steps", 5000)),
+                                        dict(exp.get("randomization") or {}), int(exp.get("max_steps", SimConfig().episode.max_steps)),
                                         runs, seed))
     if not settings:
         raise ValueError(f"suite {name!r} has no experiments")
@@ -380,25 +371,6 @@ def summarize(rows: list[dict]) -> list[dict]:
                         time_success_mean=ts[0], time_success_std=ts[1], time_all_mean=ta[0], time_all_std=ta[1],
                         path_success_mean_m=ps[0], path_success_std_m=ps[1]))
     return out
-
-
-def load_paper() -> dict:
-    from herd_sim.config_io import read_yaml
-
-    return read_yaml(_config_file("paper_results.yaml"), "paper results") or {}
-
-
-PAPER_NAMES = {"dqn": "learned", "dqn-fallback": "learned"}
-"""Our controller -> the paper's method of the same kind (its learned shepherd)."""
-
-
-def paper_value(paper: dict, metric: str, experiment: str, scenario: str, controller: str, x) -> float | None:
-    table = paper.get(metric, {}).get(experiment, {}).get(scenario, {})
-    by_x = table.get(PAPER_NAMES.get(controller, controller), {})
-    for k, v in by_x.items():
-        if x is not None and float(k) == float(x):
-            return float(v)
-    return None
 
 
 def figures(summary: list[dict], paper: dict, out: Path) -> list[Path]:

@@ -56,19 +56,22 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from herd_sim import topics as T
+
 try:  # not a dependency: /proc serves where it is missing
     import psutil
 except ImportError:  # pragma: no cover - depends on the venv
     psutil = None
 
-STATE_TOPICS = ("/herd/sheep", "/herd/sheep/state", "/herd/shepherd", "/herd/shepherd/odom", "/clock")
+
+STATE_TOPICS = tuple(map(T.absolute, (T.SHEEP, T.SHEEP_STATE, T.SHEPHERD, T.SHEPHERD_ODOM, T.CLOCK)))
 """Topics with one message per state publication (the stamp of the state)."""
-FORCE_TOPIC = "/herd/shepherd/force"
-SUBGOAL_TOPIC = "/herd/subgoal"
-EPISODE_TOPIC = "/herd/episode"
-PER_EPISODE_TOPICS = ("/herd/map", "/herd/goal", "/herd/markers", "/herd/controller/status")
+FORCE_TOPIC = T.absolute(T.FORCE)
+SUBGOAL_TOPIC = T.absolute(T.SUBGOAL)
+EPISODE_TOPIC = T.absolute(T.EPISODE)
+PER_EPISODE_TOPICS = tuple(map(T.absolute, (T.MAP, T.GOAL, T.MARKERS, T.CONTROLLER_STATUS)))
 """Topics with exactly one message per episode."""
-STATUS_TOPIC = "/herd/controller/status"
+STATUS_TOPIC = T.absolute(T.CONTROLLER_STATUS)
 STAMPED = set(STATE_TOPICS) | {FORCE_TOPIC, SUBGOAL_TOPIC}
 
 DEFAULT_RSS_BOUND_MB = 25.0

@@ -46,6 +46,11 @@ PLANNER_FIELD_EXPLICIT = "planner/field/explicit"  # sensor_msgs/PointCloud2, la
 PLANNER_FIELD_INFO = "planner/field/info"    # diagnostic_msgs/DiagnosticStatus: key, raster, goal, parameters
 
 
+def absolute(name: str, namespace: str = NAMESPACE) -> str:
+    """A topic's full name under ``namespace`` (how a bag records it); absolute names unchanged."""
+    return name if name.startswith("/") else f"/{namespace.strip('/')}/{name}"
+
+
 def latched():
     """Reliable, transient-local, keep last 1."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -21,7 +21,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from herd_sim.controller_node import host_node_name
-from herd_sim.controllers import available
+from herd_sim.controllers import DEFAULT_CONTROLLER, available
 
 
 def _nodes(context):
@@ -59,7 +59,7 @@ def _nodes(context):
 
 
 def generate_launch_description():
-    args = [("controller", "dqn"), ("scenario", "filter-1"), ("seed", "0"), ("episodes", "1"),
+    args = [("controller", DEFAULT_CONTROLLER), ("scenario", "filter-1"), ("seed", "0"), ("episodes", "1"),
             ("mode", "lockstep"), ("model", ""), ("fallback", ""), ("record", ""), ("planner", "node"),
             ("planner_timeout_s", ""), ("viz", "false"), ("viz_port", "8765"), ("viz_address", "127.0.0.1")]
     return LaunchDescription([DeclareLaunchArgument(n, default_value=v) for n, v in args] + [OpaqueFunction(function=_nodes)])

@@ -51,10 +51,10 @@ from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from std_srvs.srv import Trigger
 
+from herd_sim import topics as T
 from herd_sim.ros_params import float_range, int_range
 
 from .errors import BagError
@@ -62,7 +62,7 @@ from .qos import playback_qos, to_rclpy
 from .reader import ChannelInfo, iter_raw, message_class, open_bag
 
 CLOCK_MODES = ("auto", "generate", "off")
-CLOCK_TOPIC = "/clock"
+CLOCK_TOPIC = T.CLOCK
 
 
 @dataclass(frozen=True)
@@ -180,7 +180,7 @@ class Player(Node):
 
             self._clock_cls = Clock
             self._clock_pub = self.create_publisher(
-                Clock, CLOCK_TOPIC, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+                Clock, CLOCK_TOPIC, T.stream())
         self.stats = PlayStats()
         self.finished = Future()
         self._stop = threading.Event()
