@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from herd_sim import pair_kernel
 from herd_sim.params import SimConfig
 from herd_sim.world import GRID_PAD, World
 
@@ -293,14 +294,10 @@ def _pair_masks(n: int) -> tuple[np.ndarray, np.ndarray]:
     return masks
 
 
-def _sheep_forces_xy(px, py, vx, vy, dog_x, dog_y, behavior: Behavior, fields: DistanceFields,
-                     cfg: SimConfig):
-    """``sheep_forces`` without damping on agent-major planar arrays ``(N, B)`` (the shepherd
-    ``(1, B)``); returns the force components ``(N, B)``."""
-    sp = cfg.sheep
-    radius = sp.view_radius
-    inv_r2 = 1.0 / (radius * radius)
-    n, b = px.shape
+def _pair_sums_numpy(px, py, hx, hy, behavior: Behavior, radius: float, inv_r2: float, part_x, part_y):
+    """Separation and alignment into ``part_x[2:4]``, ``part_y[2:4]`` from pair arrays; returns
+    ``(1 / neighbour count, sum_j [neighbour] dx, sum_j [neighbour] dy)`` ``(N, B)`` for cohesion."""
+    n = px.shape[0]
     not_self, self_inf = _pair_masks(n)
 
     # Pair arrays [j, i, b] = (value of sheep j) - (value of sheep i): environments along the
@@ -321,19 +318,12 @@ def _sheep_forces_xy(px, py, vx, vy, dog_x, dog_y, behavior: Behavior, fields: D
         dist[dist <= 1e-12] = np.inf
     a_sep = np.divide(weight, dist, out=dist)  # w_ij / |p_j - p_i|: unit vectors
 
-    # The budget's parts, in its order: fear, obstacle, separation, alignment, cohesion.
-    part_x = np.empty((5, n, b))
-    part_y = np.empty((5, n, b))
     k = -inv_count * behavior.separation
     np.add.reduce(np.multiply(a_sep, dx, out=dist2), axis=0, out=part_x[2])
     part_x[2] *= k
     np.add.reduce(np.multiply(a_sep, dy, out=dist2), axis=0, out=part_y[2])
     part_y[2] *= k
 
-    speed = np.sqrt(vx * vx + vy * vy)
-    moving = speed > 1e-12
-    inv_speed = np.where(moving, 1.0 / np.where(moving, speed, 1.0), 0.0)
-    hx, hy = vx * inv_speed, vy * inv_speed
     hdx = hx[:, None, :] - hx
     hdy = hy[:, None, :] - hy
     hd = hdx * hdx
@@ -347,11 +337,41 @@ def _sheep_forces_xy(px, py, vx, vy, dog_x, dog_y, behavior: Behavior, fields: D
     np.add.reduce(np.multiply(a_ali, hdy, out=hdy), axis=0, out=part_y[3])
     part_y[3] *= k
 
-    # Cohesion toward the neighbours' mean c: k_coh |c - p|^2 / R^2 unit(c - p) = (k_coh |c - p| / R^2) (c - p).
     cdx = np.add.reduce(np.multiply(dx, neighbour, out=dx), axis=0)
-    cdx *= inv_count  # c - p
     cdy = np.add.reduce(np.multiply(dy, neighbour, out=dy), axis=0)
+    return inv_count, cdx, cdy
+
+
+def _sheep_forces_xy(px, py, vx, vy, dog_x, dog_y, behavior: Behavior, fields: DistanceFields,
+                     cfg: SimConfig):
+    """``sheep_forces`` without damping on agent-major planar arrays ``(N, B)`` (the shepherd
+    ``(1, B)``); returns the force components ``(N, B)``."""
+    sp = cfg.sheep
+    radius = sp.view_radius
+    inv_r2 = 1.0 / (radius * radius)
+    n, b = px.shape
+    speed = np.sqrt(vx * vx + vy * vy)
+    moving = speed > 1e-12
+    inv_speed = np.where(moving, 1.0 / np.where(moving, speed, 1.0), 0.0)
+    hx, hy = vx * inv_speed, vy * inv_speed
+    # The budget's parts, in its order: fear, obstacle, separation, alignment, cohesion.
+    part_x = np.empty((5, n, b))
+    part_y = np.empty((5, n, b))
+    if n >= pair_kernel.MIN_SHEEP and pair_kernel.AVAILABLE:
+        # Large flocks: the same sums in one compiled pass over the pairs (bit for bit the numpy path's).
+        count, sep_x, sep_y, ali_x, ali_y, cdx, cdy = pair_kernel.neighbour_sums(px, py, hx, hy, radius)
+        inv_count = 1.0 / np.maximum(count, 1)
+        k = -inv_count * behavior.separation
+        np.multiply(sep_x, k, out=part_x[2])
+        np.multiply(sep_y, k, out=part_y[2])
+        k = inv_count * behavior.alignment
+        np.multiply(ali_x, k, out=part_x[3])
+        np.multiply(ali_y, k, out=part_y[3])
+    else:
+        inv_count, cdx, cdy = _pair_sums_numpy(px, py, hx, hy, behavior, radius, inv_r2, part_x, part_y)
+    cdx *= inv_count  # c - p
     cdy *= inv_count
+    # Cohesion toward the neighbours' mean c: k_coh |c - p|^2 / R^2 unit(c - p) = (k_coh |c - p| / R^2) (c - p).
     k = behavior.cohesion * np.sqrt(cdx * cdx + cdy * cdy) * inv_r2
     np.multiply(k, cdx, out=part_x[4])
     np.multiply(k, cdy, out=part_y[4])

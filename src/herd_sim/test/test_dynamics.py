@@ -161,3 +161,46 @@ def test_batched_equals_single_bit_for_bit():
         assert np.array_equal(batched.sheep_pos[i], singles[i].sheep_pos[0])
         assert np.array_equal(batched.sheep_vel[i], singles[i].sheep_vel[0])
         assert np.array_equal(batched.shepherd_pos[i], singles[i].shepherd_pos[0])
+
+
+def _large_flock_states(n, b, rng):
+    """Flocks of ``n`` sheep in ``b`` environments with the kernel's edge cases: two coincident
+    sheep, sheep at rest, equal headings, and sheep beyond each other's view."""
+    sheep = 125.0 + rng.normal(0.0, 12.0, size=(b, n, 2))
+    sheep[:, 1] = sheep[:, 0]  # coincident
+    sheep[:, -1] += 60.0  # out of view of most
+    vel = rng.normal(0.0, 4.0, size=(b, n, 2))
+    vel[:, 2] = 0.0  # at rest
+    vel[:, 4] = vel[:, 3]  # same heading
+    dog = 125.0 + rng.normal(0.0, 20.0, size=(b, 2))
+    return FlockState(sheep, vel, dog, np.zeros((b, 2)))
+
+
+@pytest.mark.parametrize("n", [8, 15, 30])
+def test_the_compiled_pair_pass_equals_the_numpy_pairs_bit_for_bit(n, monkeypatch):
+    """Large flocks take herd_sim.pair_kernel (numba); its forces and trajectories are the numpy path's."""
+    from herd_sim import pair_kernel
+
+    if not pair_kernel.AVAILABLE:
+        pytest.skip("numba is not installed")
+    from herd_sim.dynamics import sheep_forces
+
+    rng = np.random.default_rng(n)
+    b = 7
+    beh = Behavior(rng.uniform(0.5, 1.5, b), rng.uniform(2, 4, b), rng.uniform(3, 7, b), rng.uniform(13, 17, b))
+    f = DistanceFields.for_worlds([BOX] * b)
+    start = _large_flock_states(n, b, rng)
+    forces = rng.uniform(-15, 15, size=(60, b, 2))
+
+    def trajectory():
+        s, out = start.copy(), [sheep_forces(start, beh, f, CFG)]
+        for t in range(60):
+            s = step(s, forces[t], beh, f, CFG)
+            out += [s.sheep_pos, s.sheep_vel]
+        return out
+
+    compiled = trajectory()
+    monkeypatch.setattr(pair_kernel, "AVAILABLE", False)
+    numpy_path = trajectory()
+    for a, c in zip(compiled, numpy_path):
+        assert np.array_equal(a, c) and np.array_equal(np.signbit(a), np.signbit(c))
