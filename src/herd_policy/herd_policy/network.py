@@ -1,8 +1,12 @@
-"""The Q-network: the Nature-DQN trunk (Mnih et al. 2015), as the paper uses it.
+"""The Q-network: the Nature-DQN trunk (Mnih et al. 2015), as the paper uses it, or a small one.
 
-conv 32 8x8 stride 4 -> ReLU -> conv 64 4x4 stride 2 -> ReLU -> conv 64 3x3 stride 1 -> ReLU
--> flatten -> FC 512 -> ReLU -> FC n_actions. Input: uint8 frame stacks ``(B, 4, 84, 84)``,
-scaled to [0, 1] inside :meth:`QNetwork.forward`. Output: Q-values ``(B, n_actions)`` float32.
+``trunk="nature"`` (the default, the paper's): conv 32 8x8 stride 4 -> ReLU -> conv 64 4x4
+stride 2 -> ReLU -> conv 64 3x3 stride 1 -> ReLU -> flatten -> FC 512 -> ReLU -> FC n_actions.
+``trunk="small"`` (issue 22, arm 3: a cheaper learner): the frame averaged 2 x 2 (84 -> 42 px)
+-> conv 16 4x4 stride 2 -> ReLU -> conv 32 3x3 stride 2 -> ReLU -> conv 32 3x3 stride 1 -> ReLU
+-> flatten -> FC ``hidden`` -> ReLU -> FC n_actions: ~1.6 M multiply-adds per frame stack
+against the Nature trunk's ~9.3 M. Input: uint8 frame stacks ``(B, 4, 84, 84)``, scaled to
+[0, 1] inside :meth:`QNetwork.forward`. Output: Q-values ``(B, n_actions)`` float32.
 
 The constructor arguments are recorded in :attr:`QNetwork.config` so a checkpoint can rebuild
 the network without the trainer: ``QNetwork.from_config(ckpt["network"])``.
@@ -30,24 +34,47 @@ class QNetwork(nn.Module):
         in_channels: frames per observation stack (4).
         frame_size: side of the square input frame in px (84).
         hidden: width of the fully connected layer (512).
+        trunk: ``nature`` or ``small`` (module docstring).
     """
 
-    def __init__(self, n_actions: int = 8, in_channels: int = 4, frame_size: int = 84, hidden: int = 512):
+    TRUNKS = ("nature", "small")
+
+    def __init__(self, n_actions: int = 8, in_channels: int = 4, frame_size: int = 84, hidden: int = 512,
+                 trunk: str = "nature"):
         super().__init__()
         for name, value, low in (("n_actions", n_actions, 1), ("in_channels", in_channels, 1),
                                  ("frame_size", frame_size, 36), ("hidden", hidden, 1)):
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise ValueError(f"QNetwork {name} must be an integer >= {low}, got {value!r}")
+        if trunk not in self.TRUNKS:
+            raise ValueError(f"QNetwork trunk must be one of {self.TRUNKS}, got {trunk!r}")
         self._config = {"n_actions": n_actions, "in_channels": in_channels,
                         "frame_size": frame_size, "hidden": hidden}
-        self.features = nn.Sequential(
-            nn.Conv2d(in_channels, 32, kernel_size=8, stride=4), nn.ReLU(),
-            nn.Conv2d(32, 64, kernel_size=4, stride=2), nn.ReLU(),
-            nn.Conv2d(64, 64, kernel_size=3, stride=1), nn.ReLU(),
-            nn.Flatten(),
-        )
-        side = ((frame_size - 8) // 4 + 1 - 4) // 2 + 1 - 2  # 84 -> 20 -> 9 -> 7
-        self.head = nn.Sequential(nn.Linear(64 * side * side, hidden), nn.ReLU(), nn.Linear(hidden, n_actions))
+        if trunk == "nature":
+            self.features = nn.Sequential(
+                nn.Conv2d(in_channels, 32, kernel_size=8, stride=4), nn.ReLU(),
+                nn.Conv2d(32, 64, kernel_size=4, stride=2), nn.ReLU(),
+                nn.Conv2d(64, 64, kernel_size=3, stride=1), nn.ReLU(),
+                nn.Flatten(),
+            )
+            side, width = ((frame_size - 8) // 4 + 1 - 4) // 2 + 1 - 2, 64  # 84 -> 20 -> 9 -> 7
+        else:
+            self._config["trunk"] = trunk  # only where it is not the default: older model files stay as they were
+            self.features = nn.Sequential(
+                nn.AvgPool2d(2),
+                nn.Conv2d(in_channels, 16, kernel_size=4, stride=2), nn.ReLU(),
+                nn.Conv2d(16, 32, kernel_size=3, stride=2), nn.ReLU(),
+                nn.Conv2d(32, 32, kernel_size=3, stride=1), nn.ReLU(),
+                nn.Flatten(),
+            )
+            side, width = ((frame_size // 2 - 4) // 2 + 1 - 3) // 2 + 1 - 2, 32  # 84 -> 42 -> 20 -> 9 -> 7
+        if side < 1:
+            raise ValueError(f"QNetwork frame_size {frame_size} is too small for the {trunk} trunk")
+        self.head = nn.Sequential(nn.Linear(width * side * side, hidden), nn.ReLU(), nn.Linear(hidden, n_actions))
+
+    @property
+    def trunk(self) -> str:
+        return self._config.get("trunk", "nature")
 
     @property
     def config(self) -> dict:
@@ -57,7 +84,7 @@ class QNetwork(nn.Module):
     @classmethod
     def from_config(cls, config: dict) -> "QNetwork":
         """Rebuild from :attr:`config`; unknown keys raise ``ValueError``."""
-        allowed = {"n_actions", "in_channels", "frame_size", "hidden"}
+        allowed = {"n_actions", "in_channels", "frame_size", "hidden", "trunk"}
         unknown = set(config) - allowed
         if unknown:
             raise ValueError(f"unknown QNetwork config key(s) {sorted(unknown)}; allowed: {sorted(allowed)}")
@@ -119,6 +146,8 @@ class QEnsemble(nn.Module):
         """
         x = obs.float() / 255.0 if obs.dtype == torch.uint8 else obs
         if torch.is_grad_enabled() and any(p.requires_grad for p in self.parameters()):
+            return self.forward_members(x)
+        if self.members[0].trunk != "nature":  # the batched layout is the Nature trunk's
             return self.forward_members(x)
         return self._forward_batched(x)
 

@@ -119,6 +119,11 @@ class RealizabilityConfig:
     """A clone file (``clone.pt``, ``clone_roundN.pt``) to start from instead of training a new
     clone on the teacher's rows (they are still collected: the DAgger rounds train on them and on
     their own rows). Its view and action set must be this run's."""
+    network: str = "nature"
+    """The clone's trunk (``herd_policy.network.QNetwork``): ``nature`` (the paper's, 84 px) or
+    ``small`` (2 x 2 averaged to 42 px, a shallow CNN: issue 22's arm 3)."""
+    hidden: int | None = None
+    """Width of its fully connected layer (None: 512 for ``nature``, 256 for ``small``)."""
     prior_decisions: int = 0
     """Decisions behind ``init_clone`` (its own run's, set from its file): the model card's count."""
 
@@ -127,6 +132,11 @@ class RealizabilityConfig:
             raise ValueError(f"anchor must be flock or group, got {self.anchor!r}")
         if self.view not in VIEWS:
             raise ValueError(f"view must be one of {VIEWS}, got {self.view!r}")
+        if self.network not in ("nature", "small"):
+            raise ValueError(f"network must be nature or small, got {self.network!r}")
+        if self.hidden is not None and (not isinstance(self.hidden, int) or isinstance(self.hidden, bool)
+                                        or self.hidden < 1):
+            raise ValueError(f"hidden must be an integer >= 1 or None, got {self.hidden!r}")
         for name in ("train_decisions", "envs", "epochs", "batch"):
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
@@ -419,7 +429,8 @@ def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=p
     torch.manual_seed(rc.seed + round_)
     rng = np.random.default_rng(rc.seed + round_)
     if net is None:
-        net = QNetwork(n_actions=rc.actions().n_actions, in_channels=rc.in_channels)
+        net = QNetwork(n_actions=rc.actions().n_actions, in_channels=rc.in_channels, trunk=rc.network,
+                       hidden=rc.hidden or (512 if rc.network == "nature" else 256))
     opt = torch.optim.Adam(net.parameters(), lr=rc.lr)
     epochs = rc.epochs if epochs is None else epochs
     n = len(train.label)
@@ -471,6 +482,8 @@ def load_clone(path, rc: RealizabilityConfig):
     for key in ("view", "angles", "radius_offsets", "anchor"):
         if tuple(np.atleast_1d(theirs.get(key))) != tuple(np.atleast_1d(mine[key])):
             raise ValueError(f"{path}: its {key} is {theirs.get(key)!r}, this run's {mine[key]!r}")
+    if net.trunk != rc.network:
+        raise ValueError(f"{path}: its network trunk is {net.trunk!r}, this run's {rc.network!r}")
     if net.config.get("in_channels") != rc.in_channels or net.config.get("n_actions") != rc.actions().n_actions:
         raise ValueError(f"{path}: its network takes {net.config.get('in_channels')} channels and has "
                          f"{net.config.get('n_actions')} actions; this run's: {rc.in_channels} and {rc.actions().n_actions}")
@@ -675,6 +688,8 @@ def build_parser() -> argparse.ArgumentParser:
                  "dagger_seed", "dagger_epochs", "dagger_first_round"):
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     p.add_argument("--lr", type=float, default=d.lr)
+    p.add_argument("--network", default=d.network, choices=("nature", "small"), help="the clone's trunk")
+    p.add_argument("--hidden", type=int, default=None, help="FC width (default: 512 nature, 256 small)")
     p.add_argument("--max-steps", type=int, default=None, help="step limit (default: the sim config's)")
     p.add_argument("--fear", type=float, default=None, help="fear, fixed (default: the sim config's sheep.fear)")
     p.add_argument("--frame-skip", type=int, default=None, help="decision period in steps (default: the sim config's)")
@@ -723,7 +738,7 @@ def main(argv: list[str] | None = None) -> int:
             radius_offsets=tuple(float(o) for o in args.radius_offsets.split(",") if o.strip()), anchor=args.anchor,
             dagger_rounds=args.dagger_rounds, dagger_decisions=args.dagger_decisions, dagger_seed=args.dagger_seed,
             dagger_epochs=args.dagger_epochs, teacher_params=tuple(teacher_params),
-            dagger_first_round=args.dagger_first_round)
+            dagger_first_round=args.dagger_first_round, network=args.network, hidden=args.hidden)
         if args.init_clone:
             _, prior = load_clone(args.init_clone, rc)  # refuses a clone of another view or action set
             rc = replace(rc, init_clone=str(args.init_clone), prior_decisions=clone_decisions(prior))

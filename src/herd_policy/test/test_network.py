@@ -1,4 +1,5 @@
-"""The Nature-DQN Q-network: shapes, parameter count, config round-trip."""
+"""The Q-network (Nature trunk, and the small one of issue 22's arm 3): shapes, parameter counts,
+config round-trip."""
 
 import pytest
 import torch
@@ -38,6 +39,33 @@ def test_bad_config_raises():
         QNetwork.from_config({"n_actions": 8, "dropout": 0.1})
     with pytest.raises(ValueError, match="n_actions"):
         QNetwork(n_actions=0)
+    with pytest.raises(ValueError, match="trunk"):
+        QNetwork(trunk="resnet")
+
+
+def test_the_small_trunk_sees_the_frame_averaged_to_42_px():
+    """avg-pool 2x2, conv 4->16 4x4/2, 16->32 3x3/2, 32->32 3x3/1 (42 -> 20 -> 9 -> 7), FC 1568 -> hidden."""
+    net = QNetwork(n_actions=64, hidden=256, trunk="small")
+    expected = (4 * 16 * 16 + 16) + (16 * 32 * 9 + 32) + (32 * 32 * 9 + 32) + (1568 * 256 + 256) + (256 * 64 + 64)
+    assert sum(p.numel() for p in net.parameters()) == expected
+    assert isinstance(net.features[0], torch.nn.AvgPool2d) and net.trunk == "small"
+    obs = torch.randint(0, 256, (3, 4, 84, 84), dtype=torch.uint8)
+    assert net(obs).shape == (3, 64)
+    # Only the 2 x 2 means matter: a frame changed within each 2 x 2 block, means kept, gives the same Q.
+    flat = obs.float()
+    jitter = torch.zeros_like(flat)
+    jitter[..., 0::2, 0::2], jitter[..., 1::2, 1::2] = 1.0, -1.0
+    with torch.no_grad():
+        assert torch.allclose(net(flat / 255.0), net((flat + jitter) / 255.0), atol=1e-5)
+
+
+def test_a_small_trunk_round_trips_and_a_nature_config_names_no_trunk():
+    net = QNetwork(n_actions=5, hidden=32, trunk="small")
+    clone = QNetwork.from_config(net.config)
+    clone.load_state_dict(net.state_dict())
+    obs = torch.randint(0, 256, (2, 4, 84, 84), dtype=torch.uint8)
+    assert clone.config["trunk"] == "small" and torch.equal(clone(obs), net(obs))
+    assert "trunk" not in QNetwork().config  # model files written before the option read as before
 
 
 # -- the ensemble's batched forward ------------------------------------------------------------

@@ -160,6 +160,20 @@ def test_dagger_goes_on_from_an_earlier_runs_clone_on_new_seeds(tmp_path):
     assert load_model(more / "model.pt")[1]["decisions"] == 96 + 40 + 40
 
 
+def test_a_small_trunk_clone_is_measured_and_goes_on_only_as_a_small_trunk(tmp_path, capsys):
+    out = tmp_path / "small"
+    assert main(TINY + ["--view", "flock-view", "--network", "small", "--eval-episodes", "0", "--out", str(out)]) == 0
+    import torch
+
+    ckpt = torch.load(out / "clone.pt", weights_only=False)
+    assert ckpt["network"]["trunk"] == "small" and ckpt["network"]["hidden"] == 256
+    assert json.loads((out / "summary.json").read_text())["config"]["network"] == "small"
+    assert main(TINY + ["--view", "flock-view", "--init-clone", str(out / "clone.pt")]) == 2
+    assert "trunk is 'small'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(TINY + ["--network", "tiny"])
+
+
 def test_a_clone_of_another_view_or_a_broken_file_is_refused_as_a_start(tmp_path, capsys):
     out = tmp_path / "v"
     assert main(TINY + ["--view", "view", "--eval-episodes", "0", "--out", str(out)]) == 0
