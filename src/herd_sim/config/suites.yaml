@@ -64,6 +64,28 @@ paper:
       sheep: {fear: 15.0}
       sweep: {density: [0.0, 0.1, 0.2, 0.3]}
       x: density
+# Beyond the paper (issue 27): flocks of 3, 8, 15 and 30 sheep on the filter (its test settings,
+# fear 15) and the perturbed 3-layer fences (the follow-up's 8-sheep scene; fear drawn in 13-17).
+flocks:
+  seed: 0
+  experiments:
+    - name: filter-flock
+      scenarios: [filter-0, filter-1]
+      runs: 100
+      max_steps: 5000
+      sheep: {fear: 15.0}
+      sweep: {n_sheep: [3, 8, 15, 30]}
+      x: n_sheep
+    - name: fences-3-flock
+      scenarios: [fences-3]
+      runs: 100
+      max_steps: 10000
+      randomization: {fear: {low: 13.0, high: 17.0}}
+      sweep: {n_sheep: [3, 8, 15, 30]}
+      x: n_sheep
+flocks-quick:
+  extends: flocks
+  runs_scale: 0.1
 # The same experiments with a tenth of the runs: a CI-sized check of the whole pipeline.
 quick:
   extends: paper

@@ -44,6 +44,8 @@ from herd_sim.progress import progress as _progress  # episodes, rate, ETA on a 
 
 SCENARIO_OPTIONS = ("gaps", "density")
 COEFFICIENTS = ("fear", "separation", "cohesion", "alignment")
+FLOCK = ("n_sheep",)
+"""Swept names of the flock itself (sheep per episode; issue 27's flock sizes)."""
 ROW_FIELDS = ("key", "experiment", "scenario", "x", "setting", "controller", "model", "seed", "status", "steps",
               "shepherd_path_m", "flock_path_m", "rejected_forces")
 CHUNK = 50
@@ -67,16 +69,23 @@ class Setting:
     """Step limit (a suite's experiment states its own; default: the sim config's)."""
     runs: int = 100
     seed: int = 0
+    n_sheep: int | None = None
+    """Sheep per episode (None: the sim config's, 3)."""
 
     @property
     def setting_id(self) -> str:
-        """The setting as stable text (part of every row's key)."""
-        return json.dumps({"options": self.options, "sheep": self.sheep, "randomization": self.randomization,
-                           "max_steps": self.max_steps}, sort_keys=True)
+        """The setting as stable text (part of every row's key; a flock size only where one is set,
+        so the keys of settings without one stay as they were)."""
+        fields = {"options": self.options, "sheep": self.sheep, "randomization": self.randomization,
+                  "max_steps": self.max_steps}
+        if self.n_sheep is not None:
+            fields["n_sheep"] = self.n_sheep
+        return json.dumps(fields, sort_keys=True)
 
     def sim(self) -> dict:
         """``herd_sim.evaluate.build_config`` keywords."""
-        return dict(max_steps=self.max_steps, sheep=dict(self.sheep), randomization=dict(self.randomization))
+        return dict(max_steps=self.max_steps, sheep=dict(self.sheep), randomization=dict(self.randomization),
+                    n_sheep=self.n_sheep)
 
 
 # -- suites ---------------------------------------------------------------------------------
@@ -140,8 +149,9 @@ def load_suite(name_or_path: str) -> list[Setting]:
                 raise ValueError(f"{where}: unknown scenario {sc!r}; choose from {', '.join(SCENARIOS)}")
         sweep = dict(exp.get("sweep") or {})
         for key in sweep:
-            if key not in SCENARIO_OPTIONS + COEFFICIENTS:
-                raise ValueError(f"{where}: cannot sweep {key!r}; choose from {', '.join(SCENARIO_OPTIONS + COEFFICIENTS)}")
+            if key not in SCENARIO_OPTIONS + COEFFICIENTS + FLOCK:
+                raise ValueError(f"{where}: cannot sweep {key!r}; choose from "
+                                 f"{', '.join(SCENARIO_OPTIONS + COEFFICIENTS + FLOCK)}")
         lengths = {len(v) for v in sweep.values()}
         if len(lengths) > 1:
             raise ValueError(f"{where}: the swept lists differ in length ({sweep})")
@@ -154,9 +164,12 @@ def load_suite(name_or_path: str) -> list[Setting]:
             for point in points:
                 options = {k: v for k, v in point.items() if k in SCENARIO_OPTIONS}
                 sheep = {**(exp.get("sheep") or {}), **{k: float(v) for k, v in point.items() if k in COEFFICIENTS}}
+                n_sheep = point.get("n_sheep")
+                if n_sheep is not None and (isinstance(n_sheep, bool) or not isinstance(n_sheep, int) or n_sheep < 1):
+                    raise ValueError(f"{where}: n_sheep must be whole numbers >= 1, got {n_sheep!r}")
                 settings.append(Setting(exp["name"], sc, x_name, point.get(x_name), options, sheep,
                                         dict(exp.get("randomization") or {}), int(exp.get("max_steps", SimConfig().episode.max_steps)),
-                                        runs, seed))
+                                        runs, seed, n_sheep))
     if not settings:
         raise ValueError(f"suite {name!r} has no experiments")
     return settings

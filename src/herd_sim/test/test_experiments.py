@@ -62,6 +62,23 @@ def test_the_paper_suite_has_the_papers_settings():
     assert len(quick) == len(settings) and {s.runs for s in quick if s.experiment == "filter-fear"} == {50}
 
 
+def test_the_flocks_suite_sweeps_the_flock_size_and_keeps_older_keys(tmp_path):
+    settings = ex.load_suite("flocks")
+    filt = [s for s in settings if s.experiment == "filter-flock"]
+    assert sorted({s.n_sheep for s in filt}) == [3, 8, 15, 30] and {s.scenario for s in filt} == {"filter-0", "filter-1"}
+    assert {s.runs for s in settings} == {100} and all(s.x == s.n_sheep for s in settings)
+    from herd_sim.evaluate import build_config
+
+    assert build_config(**filt[-1].sim()).n_sheep == filt[-1].n_sheep
+    # A setting without a flock size has the key it had before the option existed.
+    plain = ex.Setting("e", "open", "fear", 5.0, {}, {"fear": 5.0}, {}, 40)
+    assert "n_sheep" not in plain.setting_id and build_config(**plain.sim()).n_sheep == 3
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("bad:\n  experiments:\n    - {name: e, scenarios: [open], sweep: {n_sheep: [0]}}\n")
+    with pytest.raises(ValueError, match="n_sheep must be whole numbers"):
+        ex.load_suite(str(bad))
+
+
 def test_controllers_missing_the_same_seeds_share_a_job(suite):
     s = ex.load_suite(f"{suite}:tiny")[0]  # 4 runs
     jobs = ex.plan_jobs([s], ["a", "b"], {"b": {"k": 1}}, {"b": "m"}, {}, set())
