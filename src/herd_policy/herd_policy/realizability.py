@@ -41,6 +41,12 @@ Views (``--view``):
 - ``flock-view``: the same drawing centred on the flock centre instead of the shepherd
   (``Observer(centre="flock")``): the frame moves with the flock, as the actions' rings do, and
   the shepherd is drawn where it stands (4 channels).
+- ``flock-view+last``: ``flock-view`` plus a fifth channel with the previous decision's action:
+  a 3 x 3 mark where that action's steering point lies now (its ring and angle about the
+  current flock circle, in the flock-centred frame; blank at an episode's first decision). The
+  teacher's memory (stop-turn: stopping, its age and cooldown) shows in what it did last, so a
+  student that sees its own last choice can carry a manoeuvre on: the action executed last is
+  the teacher's label while the teacher drives, the clone's own choice while the clone drives.
 
 ``--anchor group`` rings the group the rule pushes instead of the whole flock (the teacher
 ``snapped-target-complex-group``); ``--angles`` / ``--radius-offsets`` change the action set
@@ -66,7 +72,8 @@ from typing import Iterator
 
 import numpy as np
 
-VIEWS = ("view", "view+plan", "flock-view")
+VIEWS = ("view", "view+plan", "flock-view", "flock-view+last")
+FLOCK_CENTRED = ("flock-view", "flock-view+last")
 
 
 @dataclass(frozen=True)
@@ -165,7 +172,7 @@ class RealizabilityConfig:
 
     @property
     def in_channels(self) -> int:
-        return 5 if self.view == "view+plan" else 4
+        return 5 if self.view in ("view+plan", "flock-view+last") else 4
 
     def sim_config(self):
         from herd_sim.evaluate import build_config
@@ -187,7 +194,7 @@ class Views:
 
         env = EnvConfig()
         self.view = view
-        self.observer = Observer(env.planner, env.sheep_mode, centre="flock" if view == "flock-view" else "shepherd")
+        self.observer = Observer(env.planner, env.sheep_mode, centre="flock" if view in FLOCK_CENTRED else "shepherd")
         self.depth = env.frame_stack
         self._blank: dict[tuple, object] = {}
 
@@ -195,6 +202,29 @@ class Views:
         """``(frames (B, 84, 84) uint8, sub-goals (B, 2))`` exactly as the trainer renders them."""
         seen = self.observer.observe(worlds, shepherd, sheep)
         return seen.frames, seen.subgoal
+
+    @staticmethod
+    def last_frames(sheep, last, actions) -> np.ndarray:
+        """The ``flock-view+last`` channel ``(B, 84, 84)``: a 3 x 3 mark (255) at the point of action
+        ``last[k]`` about sheep ``sheep[k]`` (``(B, N, 2)`` px), in the frame centred on the flock
+        centre's cell as the flock view is (1 px per px, clipped at the border); blank where
+        ``last[k] < 0``."""
+        from herd_policy.steering_actions import action_points
+        from herd_sim.episode import flock_centre
+
+        b = len(last)
+        out = np.zeros((b, 84, 84), dtype=np.uint8)
+        have = np.flatnonzero(np.asarray(last) >= 0)
+        if have.size == 0:
+            return out
+        pts = action_points(sheep[have], actions)[np.arange(have.size), np.asarray(last)[have]]  # (M, 2)
+        cell = np.floor(flock_centre(sheep[have]))
+        col = np.floor(pts[:, 0]) - cell[:, 0] + 42
+        row = cell[:, 1] + 42 - np.floor(pts[:, 1])
+        for k, r, c in zip(have, row.astype(np.int64), col.astype(np.int64)):
+            r, c = min(max(r, 1), 82), min(max(c, 1), 82)
+            out[k, r - 1:r + 2, c - 1:c + 2] = 255
+        return out
 
     def plan_frame(self, world, shepherd, group_sheep, milestone) -> np.ndarray:
         """The ``view+plan`` channel: the pushed group's circle and the milestone on a blank map."""
@@ -282,6 +312,7 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
     fresh = np.ones(b, dtype=bool)
     depth = views.depth
     history = np.zeros((b, depth), dtype=np.int64)  # recorded rows of each slot's stack
+    last = np.full(b, -1, dtype=np.int64)  # each slot's previous executed action (-1: a fresh episode)
     live_stack = np.zeros((b, rc.in_channels, 84, 84), dtype=np.uint8)  # the clone's input
     rec = {k: [] for k in ("frames", "extra", "stack", "label", "action", "episode", "view_angle")}
     results: list[dict] = []
@@ -302,6 +333,8 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
         if rc.view == "view+plan":
             extra = np.stack([views.plan_frame(w, s.shepherd_pos[i], s.sheep_pos[i][teachers[i].rule.group.members],
                                                teachers[i].rule.milestone) for w, i in zip(worlds, running)])
+        elif rc.view == "flock-view+last":
+            extra = views.last_frames(s.sheep_pos[running], np.where(fresh[running], -1, last[running]), actions)
         # the stacks: a fresh episode repeats its first frame (FrameStack.reset)
         for k, i in enumerate(running):
             if fresh[i]:
@@ -318,6 +351,7 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
                 chosen = net(torch.from_numpy(live_stack[running])).argmax(dim=1).numpy().astype(np.int64)
         for k, i in enumerate(running):
             force[i] = teachers[i].track(obs[k], int(chosen[k]))
+        last[running] = chosen
         if record:
             centre = flock_centre(s.sheep_pos[running])
             behind = centre - (subgoal - centre)  # the point opposite the sub-goal

@@ -14,7 +14,7 @@ TINY = ["--train-decisions", "96", "--heldout-decisions", "32", "--epochs", "1",
         "--eval-episodes", "1", "--max-steps", "60", "--envs", "2"]
 
 
-@pytest.mark.parametrize("view", ["view", "view+plan", "flock-view"])
+@pytest.mark.parametrize("view", ["view", "view+plan", "flock-view", "flock-view+last"])
 def test_tiny_measurement_runs_end_to_end(tmp_path, view, capsys):
     out = tmp_path / view
     assert main(TINY + ["--view", view, "--out", str(out)]) == 0
@@ -32,8 +32,30 @@ def test_tiny_measurement_runs_end_to_end(tmp_path, view, capsys):
     import torch
 
     ckpt = torch.load(out / "clone.pt", weights_only=False)
-    assert ckpt["network"]["n_actions"] == 64 and ckpt["network"]["in_channels"] == (5 if view == "view+plan" else 4)
+    assert ckpt["network"]["n_actions"] == 64 and ckpt["network"]["in_channels"] == (5 if view in ("view+plan", "flock-view+last") else 4)
     assert "held-out agreement" in capsys.readouterr().out
+
+
+def test_the_last_action_mark_lies_where_the_flock_view_draws_a_point():
+    """flock-view+last: the 3 x 3 mark of the previous action sits at that action's steering point
+    about the current flock, exactly where the flock-centred renderer draws a shepherd standing there."""
+    from herd_policy.realizability import Views
+    from herd_policy.render import SHEPHERD, StaticLayer, render_batch
+    from herd_policy.steering_actions import SteeringActionParams, action_points
+    from herd_sim.episode import flock_centre
+
+    actions = SteeringActionParams()
+    sheep = np.array([[[120.3, 131.7], [126.9, 128.2], [123.1, 122.4]]] * 3)
+    last = np.array([0, 37, -1])
+    marks = Views.last_frames(sheep, last, actions)
+    assert marks[2].max() == 0  # a fresh episode: blank
+    layer = StaticLayer.from_occupancy(np.zeros((250, 250), dtype=np.uint8))
+    for k in (0, 1):
+        point = action_points(sheep[k], actions)[last[k]]
+        drawn = render_batch(layer, point[None], sheep[k][None] + 500.0, np.array([[-500.0, -500.0]]),
+                             centre_pos=flock_centre(sheep[k])[None])[0]
+        square = np.argwhere(drawn == SHEPHERD)
+        assert len(square) == 9 and np.array_equal(np.argwhere(marks[k] == 255), square)
 
 
 def test_recorded_stacks_are_the_trainers_views():
