@@ -1,6 +1,7 @@
 """Simulator throughput: steps/s for 1 env and for 64 / 256 batched envs, 3 to 30 sheep.
 
-Usage: python bench/bench_sim.py [--seconds S] [--scenes filter-0,open] [--sheep 3,8,15,30].
+Usage: python bench/bench_sim.py [--seconds S] [--scenes filter-0,open] [--sheep 3,8,15,30]
+[--numpy-pairs] (also time large flocks with the compiled pair pass off).
 Prints env-steps/s and the batched/single ratio per scene, and two targets: >= 50x the single
 env at 3 sheep with 64 envs; a step of 30 sheep x 64 envs costs <= 3x the 3-sheep step
 (issue 27, bigger flocks), per scene:
@@ -50,7 +51,15 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=2.0, help="measuring time per configuration")
     ap.add_argument("--scenes", default="filter-0,open")
     ap.add_argument("--sheep", default="3,8,15,30", help="flock sizes, comma separated (3 and 30 for the targets)")
+    ap.add_argument("--numpy-pairs", action="store_true",
+                    help="also time flocks of herd_sim.pair_kernel.MIN_SHEEP+ on the numpy pair arrays (the kernel off)")
     args = ap.parse_args()
+    from herd_sim import pair_kernel
+
+    print(f"compiled pair pass (herd_sim.pair_kernel) from {pair_kernel.MIN_SHEEP} sheep: "
+          f"{'on' if pair_kernel.AVAILABLE else 'off (numba missing or HERD_NO_NUMBA)'}")
+    if pair_kernel.AVAILABLE and max(sizes) >= pair_kernel.MIN_SHEEP:
+        measure(1, max(sizes), 0.01)  # compiles (or loads) the kernel outside the timings
     sizes = [int(v) for v in args.sheep.split(",") if v.strip()]
     batch64: dict = {}
     print(f"{'scene':>9} {'sheep':>5} {'envs':>5} {'env-steps/s':>12} {'vs 1 env':>9}")
@@ -66,6 +75,11 @@ def main() -> None:
                     target[scene] = rate / single
                 if b == 64:
                     batch64[(scene, n)] = rate
+                if args.numpy_pairs and pair_kernel.AVAILABLE and n >= pair_kernel.MIN_SHEEP:
+                    pair_kernel.AVAILABLE = False
+                    slow = measure(b, n, args.seconds, scene)
+                    pair_kernel.AVAILABLE = True
+                    print(f"{'':>9} {'':>5} {'':>5} {slow:>12,.0f}  numpy pairs: the kernel is {rate / slow:.2f}x")
     for scene, ratio in target.items():
         print(f"target {scene}: 3 sheep, 64 envs >= 50x the single env: {'PASS' if ratio >= 50 else 'FAIL'} ({ratio:.1f}x)")
     for scene in args.scenes.split(","):
