@@ -58,9 +58,9 @@ def main() -> None:
 
     print(f"compiled pair pass (herd_sim.pair_kernel) from {pair_kernel.MIN_SHEEP} sheep: "
           f"{'on' if pair_kernel.AVAILABLE else 'off (numba missing or HERD_NO_NUMBA)'}")
+    sizes = [int(v) for v in args.sheep.split(",") if v.strip()]
     if pair_kernel.AVAILABLE and max(sizes) >= pair_kernel.MIN_SHEEP:
         measure(1, max(sizes), 0.01)  # compiles (or loads) the kernel outside the timings
-    sizes = [int(v) for v in args.sheep.split(",") if v.strip()]
     batch64: dict = {}
     print(f"{'scene':>9} {'sheep':>5} {'envs':>5} {'env-steps/s':>12} {'vs 1 env':>9}")
     target = {}
