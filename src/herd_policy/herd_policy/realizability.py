@@ -131,6 +131,11 @@ class RealizabilityConfig:
     ``small`` (2 x 2 averaged to 42 px, a shallow CNN: issue 22's arm 3)."""
     hidden: int | None = None
     """Width of its fully connected layer (None: 512 for ``nature``, 256 for ``small``)."""
+    change_weight: float = 1.0
+    """Loss weight of the rows whose label differs from the action executed at the episode's
+    previous decision (the change points; 1: every row alike). A student that sees its last
+    action (``flock-view+last``) can copy it and be right at most decisions, and miss the
+    switches: weighting the switches is the usual remedy (key-frame weighting)."""
     prior_decisions: int = 0
     """Decisions behind ``init_clone`` (its own run's, set from its file): the model card's count."""
 
@@ -156,6 +161,8 @@ class RealizabilityConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        if not (self.change_weight > 0 and np.isfinite(self.change_weight)):
+            raise ValueError(f"change_weight must be a finite number > 0, got {self.change_weight!r}")
         if not (self.lr > 0 and np.isfinite(self.lr)):
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not isinstance(self.dagger_first_round, int) or isinstance(self.dagger_first_round, bool) \
@@ -252,6 +259,7 @@ class Rollout:
     view_angle: np.ndarray  # (T,) angle index opposite the view's sub-goal, seen from the flock centre
     results: list = field(default_factory=list)  # finished episodes: dicts
     decisions: int = 0
+    last: np.ndarray | None = None  # (T,) the action executed at the episode's previous decision (-1: its first)
 
     def joined(self, other: "Rollout") -> "Rollout":
         """This rollout's rows followed by ``other``'s (its stacks re-indexed, its episodes
@@ -265,7 +273,8 @@ class Rollout:
                        action=np.concatenate([self.action, other.action]),
                        episode=np.concatenate([self.episode, other.episode + first]),
                        view_angle=np.concatenate([self.view_angle, other.view_angle]),
-                       results=self.results + other.results, decisions=self.decisions + other.decisions)
+                       results=self.results + other.results, decisions=self.decisions + other.decisions,
+                       last=None if self.last is None or other.last is None else np.concatenate([self.last, other.last]))
 
     def inputs(self, rows: np.ndarray) -> np.ndarray:
         """Network inputs ``(len(rows), C, 84, 84)`` uint8 of decisions ``rows``."""
@@ -314,7 +323,7 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
     history = np.zeros((b, depth), dtype=np.int64)  # recorded rows of each slot's stack
     last = np.full(b, -1, dtype=np.int64)  # each slot's previous executed action (-1: a fresh episode)
     live_stack = np.zeros((b, rc.in_channels, 84, 84), dtype=np.uint8)  # the clone's input
-    rec = {k: [] for k in ("frames", "extra", "stack", "label", "action", "episode", "view_angle")}
+    rec = {k: [] for k in ("frames", "extra", "stack", "label", "action", "episode", "view_angle", "last")}
     results: list[dict] = []
     total = 0
     t0, next_log = time.perf_counter(), 5_000
@@ -329,12 +338,13 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
         obs = [observe(sim, int(i)) for i in running]
         frames, subgoal = views.frames(worlds, s.shepherd_pos[running], s.sheep_pos[running])
         labels = np.array([teachers[i].rule_action(o) for i, o in zip(running, obs)], dtype=np.int64)
+        prev = np.where(fresh[running], -1, last[running])  # the action executed at each one's previous decision
         extra = None
         if rc.view == "view+plan":
             extra = np.stack([views.plan_frame(w, s.shepherd_pos[i], s.sheep_pos[i][teachers[i].rule.group.members],
                                                teachers[i].rule.milestone) for w, i in zip(worlds, running)])
         elif rc.view == "flock-view+last":
-            extra = views.last_frames(s.sheep_pos[running], np.where(fresh[running], -1, last[running]), actions)
+            extra = views.last_frames(s.sheep_pos[running], prev, actions)
         # the stacks: a fresh episode repeats its first frame (FrameStack.reset)
         for k, i in enumerate(running):
             if fresh[i]:
@@ -366,6 +376,7 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
                 rec["extra"].append(extra)
             rec["label"].append(labels)
             rec["action"].append(chosen)
+            rec["last"].append(prev)
             rec["episode"].append(np.array([uid[i] for i in running]))
             rec["view_angle"].append(view_angle)
         fresh[running] = False
@@ -397,6 +408,7 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
         extra=np.concatenate(rec["extra"]) if rec["extra"] else None,
         stack=np.stack(rec["stack"]) if rec["stack"] else np.zeros((0, depth), np.int64),
         label=cat("label", np.int64), action=cat("action", np.int64), episode=cat("episode", np.int64),
+        last=cat("last", np.int64),
         view_angle=cat("view_angle", np.int64), results=results, decisions=total)
 
 
@@ -479,7 +491,13 @@ def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=p
         for k in range(0, n, rc.batch):
             rows = perm[k:k + rc.batch]
             logits = net(torch.from_numpy(train.inputs(rows)))
-            loss = F.cross_entropy(logits, torch.from_numpy(train.label[rows]))
+            if rc.change_weight == 1.0 or train.last is None:
+                loss = F.cross_entropy(logits, torch.from_numpy(train.label[rows]))
+            else:
+                per_row = F.cross_entropy(logits, torch.from_numpy(train.label[rows]), reduction="none")
+                w = torch.from_numpy(np.where(train.label[rows] != train.last[rows], rc.change_weight, 1.0)
+                                     .astype(np.float32))
+                loss = (per_row * w).sum() / w.sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -593,7 +611,8 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
     log(f"collect: {rc.heldout_decisions:,} held-out decisions (seeds {rc.heldout_seed}..)")
     heldout = run(episode_stream(rc.scenarios, rc.heldout_seed, cfg), cfg, rc, rc.envs,
                   decisions=rc.heldout_decisions, log=log) if rc.heldout_decisions else \
-        replace(train, frames=train.frames[:0], stack=train.stack[:0], label=train.label[:0], results=[])
+        replace(train, frames=train.frames[:0], stack=train.stack[:0], label=train.label[:0], results=[],
+                last=None if train.last is None else train.last[:0])
     t_collect = time.perf_counter() - t0
     both = Rollout(frames=np.zeros((0, 84, 84), np.uint8), extra=None, stack=np.zeros((0, 4), np.int64),
                    label=np.concatenate([train.label, heldout.label]),
@@ -723,6 +742,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--network", default=d.network, choices=("nature", "small"), help="the clone's trunk")
+    p.add_argument("--change-weight", type=float, default=d.change_weight,
+                   help="loss weight of rows whose label differs from the previous executed action (default 1)")
     p.add_argument("--hidden", type=int, default=None, help="FC width (default: 512 nature, 256 small)")
     p.add_argument("--max-steps", type=int, default=None, help="step limit (default: the sim config's)")
     p.add_argument("--fear", type=float, default=None, help="fear, fixed (default: the sim config's sheep.fear)")
@@ -772,7 +793,8 @@ def main(argv: list[str] | None = None) -> int:
             radius_offsets=tuple(float(o) for o in args.radius_offsets.split(",") if o.strip()), anchor=args.anchor,
             dagger_rounds=args.dagger_rounds, dagger_decisions=args.dagger_decisions, dagger_seed=args.dagger_seed,
             dagger_epochs=args.dagger_epochs, teacher_params=tuple(teacher_params),
-            dagger_first_round=args.dagger_first_round, network=args.network, hidden=args.hidden)
+            dagger_first_round=args.dagger_first_round, network=args.network, hidden=args.hidden,
+            change_weight=args.change_weight)
         if args.init_clone:
             _, prior = load_clone(args.init_clone, rc)  # refuses a clone of another view or action set
             rc = replace(rc, init_clone=str(args.init_clone), prior_decisions=clone_decisions(prior))

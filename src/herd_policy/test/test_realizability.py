@@ -84,6 +84,25 @@ def test_recorded_stacks_are_the_trainers_views():
     assert np.array_equal(r.action, r.label)  # the teacher acts on its own labels
 
 
+def test_each_row_knows_the_action_executed_at_its_episodes_previous_decision():
+    rc = RealizabilityConfig(max_steps=40, view="flock-view+last")
+    cfg = rc.sim_config()
+    r = run(episode_stream(rc.scenarios, 7, cfg), cfg, rc, 2, decisions=30, log=lambda m: None)
+    for e in np.unique(r.episode):
+        rows = np.flatnonzero(r.episode == e)
+        assert r.last[rows[0]] == -1 and np.array_equal(r.last[rows[1:]], r.action[rows[:-1]])
+        assert r.extra[rows[0]].max() == 0 and all(r.extra[k].max() == 255 for k in rows[1:])
+    assert r.inputs(np.arange(3)).shape == (3, 5, 84, 84)
+
+
+def test_change_points_can_weigh_more(tmp_path):
+    out = tmp_path / "w"
+    assert main(TINY + ["--view", "flock-view+last", "--change-weight", "4", "--eval-episodes", "0",
+                        "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["config"]["change_weight"] == 4.0
+    assert main(TINY + ["--change-weight", "0"]) == 2
+
+
 def test_measures():
     rc = RealizabilityConfig()
     lab = np.array([0, 1, 17, 40])
