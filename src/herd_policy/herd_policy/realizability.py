@@ -41,12 +41,6 @@ Views (``--view``):
 - ``flock-view``: the same drawing centred on the flock centre instead of the shepherd
   (``Observer(centre="flock")``): the frame moves with the flock, as the actions' rings do, and
   the shepherd is drawn where it stands (4 channels).
-- ``flock-view+last``: ``flock-view`` plus a fifth channel with the previous decision's action:
-  a 3 x 3 mark where that action's steering point lies now (its ring and angle about the
-  current flock circle, in the flock-centred frame; blank at an episode's first decision). The
-  teacher's memory (stop-turn: stopping, its age and cooldown) shows in what it did last, so a
-  student that sees its own last choice can carry a manoeuvre on: the action executed last is
-  the teacher's label while the teacher drives, the clone's own choice while the clone drives.
 
 ``--anchor group`` rings the group the rule pushes instead of the whole flock (the teacher
 ``snapped-target-complex-group``); ``--angles`` / ``--radius-offsets`` change the action set
@@ -72,8 +66,7 @@ from typing import Iterator
 
 import numpy as np
 
-VIEWS = ("view", "view+plan", "flock-view", "flock-view+last")
-FLOCK_CENTRED = ("flock-view", "flock-view+last")
+VIEWS = ("view", "view+plan", "flock-view")
 
 
 @dataclass(frozen=True)
@@ -131,11 +124,6 @@ class RealizabilityConfig:
     ``small`` (2 x 2 averaged to 42 px, a shallow CNN: issue 22's arm 3)."""
     hidden: int | None = None
     """Width of its fully connected layer (None: 512 for ``nature``, 256 for ``small``)."""
-    change_weight: float = 1.0
-    """Loss weight of the rows whose label differs from the action executed at the episode's
-    previous decision (the change points; 1: every row alike). A student that sees its last
-    action (``flock-view+last``) can copy it and be right at most decisions, and miss the
-    switches: weighting the switches is the usual remedy (key-frame weighting)."""
     prior_decisions: int = 0
     """Decisions behind ``init_clone`` (its own run's, set from its file): the model card's count."""
 
@@ -161,8 +149,6 @@ class RealizabilityConfig:
             v = getattr(self, name)
             if not isinstance(v, int) or isinstance(v, bool) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
-        if not (self.change_weight > 0 and np.isfinite(self.change_weight)):
-            raise ValueError(f"change_weight must be a finite number > 0, got {self.change_weight!r}")
         if not (self.lr > 0 and np.isfinite(self.lr)):
             raise ValueError(f"lr must be > 0, got {self.lr}")
         if not isinstance(self.dagger_first_round, int) or isinstance(self.dagger_first_round, bool) \
@@ -179,7 +165,7 @@ class RealizabilityConfig:
 
     @property
     def in_channels(self) -> int:
-        return 5 if self.view in ("view+plan", "flock-view+last") else 4
+        return 5 if self.view == "view+plan" else 4
 
     def sim_config(self):
         from herd_sim.evaluate import build_config
@@ -201,7 +187,7 @@ class Views:
 
         env = EnvConfig()
         self.view = view
-        self.observer = Observer(env.planner, env.sheep_mode, centre="flock" if view in FLOCK_CENTRED else "shepherd")
+        self.observer = Observer(env.planner, env.sheep_mode, centre="flock" if view == "flock-view" else "shepherd")
         self.depth = env.frame_stack
         self._blank: dict[tuple, object] = {}
 
@@ -209,29 +195,6 @@ class Views:
         """``(frames (B, 84, 84) uint8, sub-goals (B, 2))`` exactly as the trainer renders them."""
         seen = self.observer.observe(worlds, shepherd, sheep)
         return seen.frames, seen.subgoal
-
-    @staticmethod
-    def last_frames(sheep, last, actions) -> np.ndarray:
-        """The ``flock-view+last`` channel ``(B, 84, 84)``: a 3 x 3 mark (255) at the point of action
-        ``last[k]`` about sheep ``sheep[k]`` (``(B, N, 2)`` px), in the frame centred on the flock
-        centre's cell as the flock view is (1 px per px, clipped at the border); blank where
-        ``last[k] < 0``."""
-        from herd_policy.steering_actions import action_points
-        from herd_sim.episode import flock_centre
-
-        b = len(last)
-        out = np.zeros((b, 84, 84), dtype=np.uint8)
-        have = np.flatnonzero(np.asarray(last) >= 0)
-        if have.size == 0:
-            return out
-        pts = action_points(sheep[have], actions)[np.arange(have.size), np.asarray(last)[have]]  # (M, 2)
-        cell = np.floor(flock_centre(sheep[have]))
-        col = np.floor(pts[:, 0]) - cell[:, 0] + 42
-        row = cell[:, 1] + 42 - np.floor(pts[:, 1])
-        for k, r, c in zip(have, row.astype(np.int64), col.astype(np.int64)):
-            r, c = min(max(r, 1), 82), min(max(c, 1), 82)
-            out[k, r - 1:r + 2, c - 1:c + 2] = 255
-        return out
 
     def plan_frame(self, world, shepherd, group_sheep, milestone) -> np.ndarray:
         """The ``view+plan`` channel: the pushed group's circle and the milestone on a blank map."""
@@ -259,7 +222,6 @@ class Rollout:
     view_angle: np.ndarray  # (T,) angle index opposite the view's sub-goal, seen from the flock centre
     results: list = field(default_factory=list)  # finished episodes: dicts
     decisions: int = 0
-    last: np.ndarray | None = None  # (T,) the action executed at the episode's previous decision (-1: its first)
 
     def joined(self, other: "Rollout") -> "Rollout":
         """This rollout's rows followed by ``other``'s (its stacks re-indexed, its episodes
@@ -273,8 +235,7 @@ class Rollout:
                        action=np.concatenate([self.action, other.action]),
                        episode=np.concatenate([self.episode, other.episode + first]),
                        view_angle=np.concatenate([self.view_angle, other.view_angle]),
-                       results=self.results + other.results, decisions=self.decisions + other.decisions,
-                       last=None if self.last is None or other.last is None else np.concatenate([self.last, other.last]))
+                       results=self.results + other.results, decisions=self.decisions + other.decisions)
 
     def inputs(self, rows: np.ndarray) -> np.ndarray:
         """Network inputs ``(len(rows), C, 84, 84)`` uint8 of decisions ``rows``."""
@@ -321,9 +282,8 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
     fresh = np.ones(b, dtype=bool)
     depth = views.depth
     history = np.zeros((b, depth), dtype=np.int64)  # recorded rows of each slot's stack
-    last = np.full(b, -1, dtype=np.int64)  # each slot's previous executed action (-1: a fresh episode)
     live_stack = np.zeros((b, rc.in_channels, 84, 84), dtype=np.uint8)  # the clone's input
-    rec = {k: [] for k in ("frames", "extra", "stack", "label", "action", "episode", "view_angle", "last")}
+    rec = {k: [] for k in ("frames", "extra", "stack", "label", "action", "episode", "view_angle")}
     results: list[dict] = []
     total = 0
     t0, next_log = time.perf_counter(), 5_000
@@ -338,13 +298,10 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
         obs = [observe(sim, int(i)) for i in running]
         frames, subgoal = views.frames(worlds, s.shepherd_pos[running], s.sheep_pos[running])
         labels = np.array([teachers[i].rule_action(o) for i, o in zip(running, obs)], dtype=np.int64)
-        prev = np.where(fresh[running], -1, last[running])  # the action executed at each one's previous decision
         extra = None
         if rc.view == "view+plan":
             extra = np.stack([views.plan_frame(w, s.shepherd_pos[i], s.sheep_pos[i][teachers[i].rule.group.members],
                                                teachers[i].rule.milestone) for w, i in zip(worlds, running)])
-        elif rc.view == "flock-view+last":
-            extra = views.last_frames(s.sheep_pos[running], prev, actions)
         # the stacks: a fresh episode repeats its first frame (FrameStack.reset)
         for k, i in enumerate(running):
             if fresh[i]:
@@ -361,7 +318,6 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
                 chosen = net(torch.from_numpy(live_stack[running])).argmax(dim=1).numpy().astype(np.int64)
         for k, i in enumerate(running):
             force[i] = teachers[i].track(obs[k], int(chosen[k]))
-        last[running] = chosen
         if record:
             centre = flock_centre(s.sheep_pos[running])
             behind = centre - (subgoal - centre)  # the point opposite the sub-goal
@@ -376,7 +332,6 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
                 rec["extra"].append(extra)
             rec["label"].append(labels)
             rec["action"].append(chosen)
-            rec["last"].append(prev)
             rec["episode"].append(np.array([uid[i] for i in running]))
             rec["view_angle"].append(view_angle)
         fresh[running] = False
@@ -408,7 +363,6 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
         extra=np.concatenate(rec["extra"]) if rec["extra"] else None,
         stack=np.stack(rec["stack"]) if rec["stack"] else np.zeros((0, depth), np.int64),
         label=cat("label", np.int64), action=cat("action", np.int64), episode=cat("episode", np.int64),
-        last=cat("last", np.int64),
         view_angle=cat("view_angle", np.int64), results=results, decisions=total)
 
 
@@ -491,13 +445,7 @@ def train_clone(train: Rollout, heldout: Rollout, rc: RealizabilityConfig, log=p
         for k in range(0, n, rc.batch):
             rows = perm[k:k + rc.batch]
             logits = net(torch.from_numpy(train.inputs(rows)))
-            if rc.change_weight == 1.0 or train.last is None:
-                loss = F.cross_entropy(logits, torch.from_numpy(train.label[rows]))
-            else:
-                per_row = F.cross_entropy(logits, torch.from_numpy(train.label[rows]), reduction="none")
-                w = torch.from_numpy(np.where(train.label[rows] != train.last[rows], rc.change_weight, 1.0)
-                                     .astype(np.float32))
-                loss = (per_row * w).sum() / w.sum()
+            loss = F.cross_entropy(logits, torch.from_numpy(train.label[rows]))
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -611,8 +559,7 @@ def measure(rc: RealizabilityConfig, out: Path | None = None, log=print) -> dict
     log(f"collect: {rc.heldout_decisions:,} held-out decisions (seeds {rc.heldout_seed}..)")
     heldout = run(episode_stream(rc.scenarios, rc.heldout_seed, cfg), cfg, rc, rc.envs,
                   decisions=rc.heldout_decisions, log=log) if rc.heldout_decisions else \
-        replace(train, frames=train.frames[:0], stack=train.stack[:0], label=train.label[:0], results=[],
-                last=None if train.last is None else train.last[:0])
+        replace(train, frames=train.frames[:0], stack=train.stack[:0], label=train.label[:0], results=[])
     t_collect = time.perf_counter() - t0
     both = Rollout(frames=np.zeros((0, 84, 84), np.uint8), extra=None, stack=np.zeros((0, 4), np.int64),
                    label=np.concatenate([train.label, heldout.label]),
@@ -742,8 +689,6 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--" + name.replace("_", "-"), type=int, default=getattr(d, name))
     p.add_argument("--lr", type=float, default=d.lr)
     p.add_argument("--network", default=d.network, choices=("nature", "small"), help="the clone's trunk")
-    p.add_argument("--change-weight", type=float, default=d.change_weight,
-                   help="loss weight of rows whose label differs from the previous executed action (default 1)")
     p.add_argument("--hidden", type=int, default=None, help="FC width (default: 512 nature, 256 small)")
     p.add_argument("--max-steps", type=int, default=None, help="step limit (default: the sim config's)")
     p.add_argument("--fear", type=float, default=None, help="fear, fixed (default: the sim config's sheep.fear)")
@@ -793,8 +738,7 @@ def main(argv: list[str] | None = None) -> int:
             radius_offsets=tuple(float(o) for o in args.radius_offsets.split(",") if o.strip()), anchor=args.anchor,
             dagger_rounds=args.dagger_rounds, dagger_decisions=args.dagger_decisions, dagger_seed=args.dagger_seed,
             dagger_epochs=args.dagger_epochs, teacher_params=tuple(teacher_params),
-            dagger_first_round=args.dagger_first_round, network=args.network, hidden=args.hidden,
-            change_weight=args.change_weight)
+            dagger_first_round=args.dagger_first_round, network=args.network, hidden=args.hidden)
         if args.init_clone:
             _, prior = load_clone(args.init_clone, rc)  # refuses a clone of another view or action set
             rc = replace(rc, init_clone=str(args.init_clone), prior_decisions=clone_decisions(prior))

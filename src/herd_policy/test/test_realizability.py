@@ -14,7 +14,7 @@ TINY = ["--train-decisions", "96", "--heldout-decisions", "32", "--epochs", "1",
         "--eval-episodes", "1", "--max-steps", "60", "--envs", "2"]
 
 
-@pytest.mark.parametrize("view", ["view", "view+plan", "flock-view", "flock-view+last"])
+@pytest.mark.parametrize("view", ["view", "view+plan", "flock-view"])
 def test_tiny_measurement_runs_end_to_end(tmp_path, view, capsys):
     out = tmp_path / view
     assert main(TINY + ["--view", view, "--out", str(out)]) == 0
@@ -32,30 +32,8 @@ def test_tiny_measurement_runs_end_to_end(tmp_path, view, capsys):
     import torch
 
     ckpt = torch.load(out / "clone.pt", weights_only=False)
-    assert ckpt["network"]["n_actions"] == 64 and ckpt["network"]["in_channels"] == (5 if view in ("view+plan", "flock-view+last") else 4)
+    assert ckpt["network"]["n_actions"] == 64 and ckpt["network"]["in_channels"] == (5 if view == "view+plan" else 4)
     assert "held-out agreement" in capsys.readouterr().out
-
-
-def test_the_last_action_mark_lies_where_the_flock_view_draws_a_point():
-    """flock-view+last: the 3 x 3 mark of the previous action sits at that action's steering point
-    about the current flock, exactly where the flock-centred renderer draws a shepherd standing there."""
-    from herd_policy.realizability import Views
-    from herd_policy.render import SHEPHERD, StaticLayer, render_batch
-    from herd_policy.steering_actions import SteeringActionParams, action_points
-    from herd_sim.episode import flock_centre
-
-    actions = SteeringActionParams()
-    sheep = np.array([[[120.3, 131.7], [126.9, 128.2], [123.1, 122.4]]] * 3)
-    last = np.array([0, 37, -1])
-    marks = Views.last_frames(sheep, last, actions)
-    assert marks[2].max() == 0  # a fresh episode: blank
-    layer = StaticLayer.from_occupancy(np.zeros((250, 250), dtype=np.uint8))
-    for k in (0, 1):
-        point = action_points(sheep[k], actions)[last[k]]
-        drawn = render_batch(layer, point[None], sheep[k][None] + 500.0, np.array([[-500.0, -500.0]]),
-                             centre_pos=flock_centre(sheep[k])[None])[0]
-        square = np.argwhere(drawn == SHEPHERD)
-        assert len(square) == 9 and np.array_equal(np.argwhere(marks[k] == 255), square)
 
 
 def test_recorded_stacks_are_the_trainers_views():
@@ -82,25 +60,6 @@ def test_recorded_stacks_are_the_trainers_views():
         [spec.scene.world], s0.shepherd_pos, s0.sheep_pos).frames[0]
     np.testing.assert_array_equal(r.frames[0], expected)
     assert np.array_equal(r.action, r.label)  # the teacher acts on its own labels
-
-
-def test_each_row_knows_the_action_executed_at_its_episodes_previous_decision():
-    rc = RealizabilityConfig(max_steps=40, view="flock-view+last")
-    cfg = rc.sim_config()
-    r = run(episode_stream(rc.scenarios, 7, cfg), cfg, rc, 2, decisions=30, log=lambda m: None)
-    for e in np.unique(r.episode):
-        rows = np.flatnonzero(r.episode == e)
-        assert r.last[rows[0]] == -1 and np.array_equal(r.last[rows[1:]], r.action[rows[:-1]])
-        assert r.extra[rows[0]].max() == 0 and all(r.extra[k].max() == 255 for k in rows[1:])
-    assert r.inputs(np.arange(3)).shape == (3, 5, 84, 84)
-
-
-def test_change_points_can_weigh_more(tmp_path):
-    out = tmp_path / "w"
-    assert main(TINY + ["--view", "flock-view+last", "--change-weight", "4", "--eval-episodes", "0",
-                        "--out", str(out)]) == 0
-    assert json.loads((out / "summary.json").read_text())["config"]["change_weight"] == 4.0
-    assert main(TINY + ["--change-weight", "0"]) == 2
 
 
 def test_measures():
