@@ -63,6 +63,7 @@ from herd_sim import planning
 from herd_sim.controller_shell import PLANNER_TIMEOUT_S, VELOCITY_SOURCES, ControllerShell, Decision
 from herd_sim.controllers import available, default_params_file, make_controller, node_class
 from herd_sim.params import load_config
+from herd_sim.ros_stop import quiet_half_built_tasks
 from herd_sim.worldmodel import FreeSpace
 
 
@@ -251,6 +252,7 @@ class ControllerNode(Node):
 
 def run(controller: str, node_name: str, args=None, node_class=None) -> int:
     """The Jazzy main loop for one controller; returns the exit code."""
+    quiet_half_built_tasks()
     rclpy.init(args=args)
     node = None
     try:

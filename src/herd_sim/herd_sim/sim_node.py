@@ -68,6 +68,7 @@ from herd_sim.lockstep import (TIMEOUT_RANGES, Advance, ControllerLost, Lockstep
 from herd_sim.params import BehaviorRandomization, load_config
 from herd_sim.realtime import RealtimeSchedule
 from herd_sim.ros_params import float_range, int_range
+from herd_sim.ros_stop import quiet_half_built_tasks
 from herd_sim.scenarios import SCENARIOS
 from herd_sim.sequence import EpisodeSequence
 
@@ -384,6 +385,7 @@ class SimulatorNode(Node):
 
 
 def main(args=None):
+    quiet_half_built_tasks()
     rclpy.init(args=args)
     node = None
     code = 0
