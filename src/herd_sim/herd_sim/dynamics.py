@@ -294,9 +294,9 @@ def _pair_masks(n: int) -> tuple[np.ndarray, np.ndarray]:
     return masks
 
 
-def _pair_sums_numpy(px, py, hx, hy, behavior: Behavior, radius: float, inv_r2: float, part_x, part_y):
-    """Separation and alignment into ``part_x[2:4]``, ``part_y[2:4]`` from pair arrays; returns
-    ``(1 / neighbour count, sum_j [neighbour] dx, sum_j [neighbour] dy)`` ``(N, B)`` for cohesion."""
+def _pair_sums_numpy(px, py, hx, hy, radius: float, inv_r2: float):
+    """:func:`herd_sim.pair_kernel.neighbour_sums` from pair arrays: ``(count, sep_x, sep_y,
+    ali_x, ali_y, coh_x, coh_y)``, each ``(N, B)``."""
     n = px.shape[0]
     not_self, self_inf = _pair_masks(n)
 
@@ -308,7 +308,7 @@ def _pair_sums_numpy(px, py, hx, hy, behavior: Behavior, radius: float, inv_r2: 
     dist2 += dy * dy
     neighbour = dist2 < radius * radius
     neighbour &= not_self
-    inv_count = 1.0 / np.maximum(np.add.reduce(neighbour, axis=0), 1)  # (N, B); sums are 0 without neighbours
+    count = np.add.reduce(neighbour, axis=0)  # (N, B)
     weight = dist2 * inv_r2
     np.subtract(1.0, weight, out=weight)
     weight *= neighbour  # (+-)0 outside the neighbourhood
@@ -318,11 +318,8 @@ def _pair_sums_numpy(px, py, hx, hy, behavior: Behavior, radius: float, inv_r2: 
         dist[dist <= 1e-12] = np.inf
     a_sep = np.divide(weight, dist, out=dist)  # w_ij / |p_j - p_i|: unit vectors
 
-    k = -inv_count * behavior.separation
-    np.add.reduce(np.multiply(a_sep, dx, out=dist2), axis=0, out=part_x[2])
-    part_x[2] *= k
-    np.add.reduce(np.multiply(a_sep, dy, out=dist2), axis=0, out=part_y[2])
-    part_y[2] *= k
+    sep_x = np.add.reduce(np.multiply(a_sep, dx, out=dist2), axis=0)
+    sep_y = np.add.reduce(np.multiply(a_sep, dy, out=dist2), axis=0)
 
     hdx = hx[:, None, :] - hx
     hdy = hy[:, None, :] - hy
@@ -331,15 +328,12 @@ def _pair_sums_numpy(px, py, hx, hy, behavior: Behavior, radius: float, inv_r2: 
     np.sqrt(hd, out=hd)
     hd[hd <= 1e-9] = np.inf
     a_ali = np.divide(weight, hd, out=hd)
-    k = inv_count * behavior.alignment
-    np.add.reduce(np.multiply(a_ali, hdx, out=hdx), axis=0, out=part_x[3])
-    part_x[3] *= k
-    np.add.reduce(np.multiply(a_ali, hdy, out=hdy), axis=0, out=part_y[3])
-    part_y[3] *= k
+    ali_x = np.add.reduce(np.multiply(a_ali, hdx, out=hdx), axis=0)
+    ali_y = np.add.reduce(np.multiply(a_ali, hdy, out=hdy), axis=0)
 
-    cdx = np.add.reduce(np.multiply(dx, neighbour, out=dx), axis=0)
-    cdy = np.add.reduce(np.multiply(dy, neighbour, out=dy), axis=0)
-    return inv_count, cdx, cdy
+    coh_x = np.add.reduce(np.multiply(dx, neighbour, out=dx), axis=0)
+    coh_y = np.add.reduce(np.multiply(dy, neighbour, out=dy), axis=0)
+    return count, sep_x, sep_y, ali_x, ali_y, coh_x, coh_y
 
 
 def _sheep_forces_xy(px, py, vx, vy, dog_x, dog_y, behavior: Behavior, fields: DistanceFields,
@@ -360,15 +354,15 @@ def _sheep_forces_xy(px, py, vx, vy, dog_x, dog_y, behavior: Behavior, fields: D
     if n >= pair_kernel.MIN_SHEEP and pair_kernel.AVAILABLE:
         # Large flocks: the same sums in one compiled pass over the pairs (bit for bit the numpy path's).
         count, sep_x, sep_y, ali_x, ali_y, cdx, cdy = pair_kernel.neighbour_sums(px, py, hx, hy, radius)
-        inv_count = 1.0 / np.maximum(count, 1)
-        k = -inv_count * behavior.separation
-        np.multiply(sep_x, k, out=part_x[2])
-        np.multiply(sep_y, k, out=part_y[2])
-        k = inv_count * behavior.alignment
-        np.multiply(ali_x, k, out=part_x[3])
-        np.multiply(ali_y, k, out=part_y[3])
     else:
-        inv_count, cdx, cdy = _pair_sums_numpy(px, py, hx, hy, behavior, radius, inv_r2, part_x, part_y)
+        count, sep_x, sep_y, ali_x, ali_y, cdx, cdy = _pair_sums_numpy(px, py, hx, hy, radius, inv_r2)
+    inv_count = 1.0 / np.maximum(count, 1)  # sums are 0 without neighbours
+    k = -inv_count * behavior.separation
+    np.multiply(sep_x, k, out=part_x[2])
+    np.multiply(sep_y, k, out=part_y[2])
+    k = inv_count * behavior.alignment
+    np.multiply(ali_x, k, out=part_x[3])
+    np.multiply(ali_y, k, out=part_y[3])
     cdx *= inv_count  # c - p
     cdy *= inv_count
     # Cohesion toward the neighbours' mean c: k_coh |c - p|^2 / R^2 unit(c - p) = (k_coh |c - p| / R^2) (c - p).

@@ -367,13 +367,12 @@ def herd_topics(namespace: str = "/herd", constants: Iterable[tuple[str, str]] |
     """Absolute names of every topic :mod:`herd_sim.topics` declares (services excluded)."""
     from herd_sim import topics as t
 
-    ns = namespace.rstrip("/")
     if constants is None:
         constants = [(k, v) for k, v in vars(t).items() if k.isupper() and isinstance(v, str) and k != "NAMESPACE"]
     out = set()
     for k, v in constants:
         if k.endswith("_SERVICE"):
             continue
-        out.add(v if v.startswith("/") else f"{ns}/{v}")
+        out.add(t.absolute(v, namespace))
     return out
 
