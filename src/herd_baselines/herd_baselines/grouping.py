@@ -20,6 +20,8 @@ from typing import Callable
 
 import numpy as np
 
+from herd_baselines import group_kernel
+
 
 def connected_groups(positions: np.ndarray, link_radius: float,
                      visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> list[np.ndarray]:
@@ -101,6 +103,14 @@ def enclosing_circle(points: np.ndarray, rng: np.random.Generator | None = None)
         raise ValueError("enclosing_circle got non-finite points")
     if rng is not None:
         pts = pts[rng.permutation(pts.shape[0])]
+    if group_kernel.AVAILABLE:  # the same loops and arithmetic, compiled
+        return group_kernel.enclosing_circle_xy(pts)
+    return _enclosing_circle_python(pts)
+
+
+def _enclosing_circle_python(pts: np.ndarray) -> tuple[np.ndarray, float]:
+    """:func:`enclosing_circle` of checked ``(M, 2)`` points in Python (without numba, and the
+    reference the compiled one is tested against)."""
     scale = max(1.0, float(np.max(np.abs(pts))))
     eps = 1e-9 * scale
 

@@ -222,16 +222,18 @@ class LatticeRoadmap:
         ib, db = self._near(b, c)
         if ia.size == 0 or ib.size == 0:
             return None
-        best = (np.inf, -1, -1)
-        for j, dj in zip(ib, db):
-            dist, _ = self._row(int(j))
-            total = da + dist[ia] + dj
-            k = int(np.argmin(total))
-            if total[k] < best[0]:
-                best = (float(total[k]), int(ia[k]), int(j))
-        if not np.isfinite(best[0]):
+        # The first (j, i) pair, in candidate order, of the least start + roadmap + goal length;
+        # on Python floats (a few candidates each: numpy's per-call cost would be the work).
+        best, i, j = math.inf, -1, -1
+        starts = list(zip(ia.tolist(), da.tolist()))
+        for goal_node, dj in zip(ib.tolist(), db.tolist()):
+            dist = self._row(goal_node)[0]
+            for start_node, di in starts:
+                total = di + float(dist[start_node]) + dj
+                if total < best:
+                    best, i, j = total, start_node, goal_node
+        if not math.isfinite(best):
             return None
-        _, i, j = best
         _, pred = self._row(j)
         return self._chain(a, b, i, j, pred)
 

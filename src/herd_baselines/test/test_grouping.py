@@ -7,6 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
+from herd_baselines import group_kernel, grouping
 from herd_baselines.grouping import (
     connected_groups,
     enclosing_circle,
@@ -70,6 +71,20 @@ def test_random_circles_enclose_all_and_are_minimal(n):
         assert r == pytest.approx(brute_force_circle(pts), rel=1e-9, abs=1e-9)
         c2, r2 = enclosing_circle(pts, rng=np.random.default_rng(1))  # order does not matter
         assert r2 == pytest.approx(r, abs=1e-9) and np.allclose(c2, c, atol=1e-7)
+
+
+@pytest.mark.skipif(not group_kernel.AVAILABLE, reason="numba not installed")
+def test_the_compiled_circle_equals_the_python_one_bit_for_bit():
+    rng = np.random.default_rng(11)
+    cases = [rng.normal(0.0, s, size=(n, 2)) + rng.uniform(0, 250, size=2)
+             for n in (1, 2, 3, 4, 5, 8, 15, 30) for s in (0.5, 5.0, 40.0) for _ in range(40)]
+    cases += [np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0]]),  # collinear
+              np.array([[5.0, 5.0], [5.0, 5.0], [5.0, 5.0]]),  # one point thrice
+              np.array([[0.0, 0.0], [2.0, 0.0], [1.0, 1e-13]])]  # nearly collinear
+    for pts in cases:
+        c, r = grouping._enclosing_circle_python(pts)
+        ck, rk = group_kernel.enclosing_circle_xy(pts)
+        assert r == rk and c.tolist() == ck.tolist()
 
 
 def test_enclosing_circle_rejects_bad_input():

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from herd_sim import raster_kernel
 from herd_sim.scenarios import make_scene
 from herd_sim.world import World
 from herd_baselines.navigation import LatticeRoadmap, milestones_on_path, roadmap_for
@@ -61,6 +62,28 @@ def test_a_segment_alone_gets_the_answer_of_its_samples():
             alone = [space.segment_free(p, q, clearance)[0] for p, q in zip(a, b)]
             assert alone == sampled
             assert [space.clearance(p)[0] for p in a[:200]] == space.clearance(a[:200]).tolist()
+
+
+@pytest.mark.skipif(not raster_kernel.AVAILABLE, reason="numba not installed")
+def test_the_compiled_segment_test_answers_as_the_numpy_one():
+    # linspace's values, which the kernel computes as i * (1 / (n - 1)) with the last one 1.
+    for n in range(2, 3000):
+        step = 1.0 / (n - 1)
+        assert np.array_equal(np.linspace(0.0, 1.0, n), [1.0 if i == n - 1 else i * step for i in range(n)])
+    rng = np.random.default_rng(7)
+    for kind, options in (("filter-1", {}), ("random", {"density": 0.3}), ("fences-3", {"gaps": 1})):
+        space = FreeSpace.from_world(make_scene(kind, 2, **options).world)
+        a = rng.uniform(-10.0, 260.0, size=(4000, 2))
+        b = a + rng.normal(0.0, 1.0, size=(4000, 1)) * rng.choice([1.0, 5.0, 25.0, 120.0, 400.0], size=(4000, 1))
+        a[::97, 0] = np.nan
+        b[::89, 1] = np.inf
+        for clearance in (0.0, 1.5, 4.0):
+            for k in range(0, 4000, 40):  # batches of mixed lengths: n is set by the longest finite one
+                p, q = a[k:k + 40], b[k:k + 40]
+                assert space.segment_free(p, q, clearance).tolist() == space._segments_free_numpy(p, q, clearance).tolist()
+            for p, q in zip(a[:600], b[:600]):
+                args = (float(p[0]), float(p[1]), float(q[0]), float(q[1]), clearance)
+                assert space._one_segment_free(*args) == space._one_segment_free_numpy(*args)
 
 
 def test_roadmaps_are_built_once_per_raster_and_parameters(filter_world):

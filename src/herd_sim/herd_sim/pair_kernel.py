@@ -14,21 +14,12 @@ after that); the dynamics only call it from :data:`MIN_SHEEP` sheep up, where it
 
 from __future__ import annotations
 
-import os
-
 import numpy as np
+
+from herd_sim.jit import AVAILABLE, numba
 
 MIN_SHEEP = 8
 """Flocks from this size up use the kernel (below it numpy's per-call cost dominates anyway)."""
-
-try:
-    if os.environ.get("HERD_NO_NUMBA"):
-        raise ImportError("HERD_NO_NUMBA is set")
-    import numba
-except ImportError:  # pragma: no cover - depends on the environment
-    numba = None
-
-AVAILABLE = numba is not None
 
 
 def _neighbour_sums(px, py, hx, hy, radius2, inv_r2, count, sep_x, sep_y, ali_x, ali_y, coh_x, coh_y):

@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import ndimage
 
+from herd_sim import raster_kernel
+
 _CACHE: "OrderedDict[tuple, FreeSpace]" = OrderedDict()
 _STEPS: dict[int, np.ndarray] = {}
 
@@ -186,13 +188,23 @@ class FreeSpace:
                                                     float(b[0, 1]), clearance)])
         if a.shape[0] != b.shape[0]:
             a, b = np.broadcast_arrays(a, b)
+        if raster_kernel.AVAILABLE:  # the same samples and answers, compiled (raster_kernel)
+            return raster_kernel.segments_free(self._clearance, self.origin, self.resolution,
+                                               np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]),
+                                               np.ascontiguousarray(b[:, 0]), np.ascontiguousarray(b[:, 1]),
+                                               float(clearance))
+        return self._segments_free_numpy(a, b, clearance)
+
+    def _segments_free_numpy(self, a: np.ndarray, b: np.ndarray, clearance: float) -> np.ndarray:
+        """:meth:`segment_free` of ``(M, 2)`` ends in numpy (without numba, and the reference
+        the compiled path is tested against)."""
         d = b - a
         longest = float(np.sqrt(np.max(np.sum(d * d, axis=1))))
         if not np.isfinite(longest):
             ok = np.zeros(a.shape[0], dtype=bool)
             good = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1)
             if np.any(good):
-                ok[good] = self.segment_free(a[good], b[good], clearance)
+                ok[good] = self._segments_free_numpy(a[good], b[good], clearance)
             return ok
         n = max(int(longest / (0.5 * self.resolution)) + 2, 2)
         # Segments an end's clearance proves free (see _one_segment_free) need no samples; the
@@ -217,6 +229,12 @@ class FreeSpace:
     def _one_segment_free(self, ax: float, ay: float, bx: float, by: float, clearance: float) -> bool:
         """:meth:`segment_free` of one segment, the controllers' usual query (same samples, same
         answer), with a shortcut that samples nothing when an end's clearance proves the answer."""
+        if raster_kernel.AVAILABLE:
+            return raster_kernel.one_segment_free(self._clearance, float(self.origin[0]), float(self.origin[1]),
+                                                  float(self.resolution), ax, ay, bx, by, float(clearance))
+        return self._one_segment_free_numpy(ax, ay, bx, by, clearance)
+
+    def _one_segment_free_numpy(self, ax: float, ay: float, bx: float, by: float, clearance: float) -> bool:
         dx, dy = bx - ax, by - ay
         length = math.sqrt(dx * dx + dy * dy)
         if not math.isfinite(length):  # a non-finite end
