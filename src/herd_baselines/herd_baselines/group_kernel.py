@@ -1,20 +1,26 @@
-"""The smallest enclosing circle of a group, compiled (numba), for the rules' every decision.
+"""Sheep groups compiled (numba), for the rules' every decision: links, components, circles.
 
 :func:`enclosing_circle_xy` is Welzl's iterative algorithm of
 :func:`herd_baselines.grouping.enclosing_circle` in scalars: the same loops, tolerances and
 floating-point operations (``hypot`` is the C library's in both; not ``math.hypot``, which CPython computes its own way), so the same centre and radius
-bit for bit (test_grouping.py holds the two together). It exists because the Python version's
-small-array calls cost ~50 us a group, and the rules find groups at every decision. Without
-numba (:mod:`herd_sim.jit`) ``grouping`` keeps the Python version.
+bit for bit (test_grouping.py holds the two together). :func:`component_labels` is
+:func:`~herd_baselines.grouping.connected_groups` with the line-of-sight test of a
+``FreeSpace`` raster: the same links (squared distance below the squared radius, each linked
+pair's segment sampled as one ``FreeSpace.segment_free`` call over all linked pairs samples it)
+and so the same groups. They exist because the Python versions' small-array calls cost
+~50-100 us a decision. Without numba (:mod:`herd_sim.jit`) ``grouping`` keeps the Python code.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from herd_sim.jit import AVAILABLE, compiled
+from herd_sim.raster_kernel import _sampled_free
 
-__all__ = ["AVAILABLE", "enclosing_circle_xy"]
+__all__ = ["AVAILABLE", "enclosing_circle_xy", "component_labels"]
 
 
 @compiled
@@ -75,3 +81,63 @@ def enclosing_circle_xy(points: np.ndarray) -> tuple[np.ndarray, float]:
     M >= 1, as :func:`~herd_baselines.grouping.enclosing_circle` checks)."""
     cx, cy, r = _circle(np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1]))
     return np.array([cx, cy]), float(r)
+
+
+@compiled
+def _labels(px, py, link2, clear, ox, oy, res, sight, out):
+    n = px.shape[0]
+    linked = np.zeros((n, n), dtype=np.bool_)
+    longest2 = -1.0
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = px[i] - px[j]
+            dy = py[i] - py[j]
+            if dx * dx + dy * dy < link2:
+                linked[i, j] = True
+                linked[j, i] = True
+                ex = px[j] - px[i]  # the segment i -> j, as segment_free measures it
+                ey = py[j] - py[i]
+                longest2 = max(longest2, ex * ex + ey * ey)
+    if sight and longest2 >= 0.0:
+        # One segment_free call over the linked pairs: n samples set by the longest of them.
+        samples = max(int(math.sqrt(longest2) / (0.5 * res)) + 2, 2)
+        for i in range(n):
+            for j in range(i + 1, n):
+                if linked[i, j] and not _sampled_free(clear, ox, oy, res, px[i], py[i], px[j], py[j], 0.0, samples):
+                    linked[i, j] = False
+                    linked[j, i] = False
+    for i in range(n):
+        out[i] = -1
+    stack = np.empty(n, dtype=np.int64)
+    group = 0
+    for seed in range(n):
+        if out[seed] >= 0:
+            continue
+        out[seed] = group
+        top = 0
+        stack[0] = seed
+        top = 1
+        while top > 0:
+            top -= 1
+            i = stack[top]
+            for j in range(n):
+                if linked[i, j] and out[j] < 0:
+                    out[j] = group
+                    stack[top] = j
+                    top += 1
+        group += 1
+    return group
+
+
+def component_labels(points: np.ndarray, link_radius: float, space=None) -> np.ndarray:
+    """Group label ``(N,)`` of each of ``points (N, 2)`` (finite), labels numbered by each group's
+    smallest index: sheep closer than ``link_radius``, and in sight of each other in ``space``
+    (a ``herd_sim.worldmodel.FreeSpace``; None: no sight test), are in one group."""
+    out = np.empty(points.shape[0], dtype=np.int64)
+    if space is None:
+        clear, origin, res, sight = np.zeros((1, 1)), (0.0, 0.0), 1.0, False
+    else:
+        clear, origin, res, sight = space._clearance, space.origin, float(space.resolution), True
+    _labels(np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1]), float(link_radius) * float(link_radius),
+            clear, float(origin[0]), float(origin[1]), res, sight, out)
+    return out

@@ -24,17 +24,26 @@ from herd_baselines import group_kernel
 
 
 def connected_groups(positions: np.ndarray, link_radius: float,
-                     visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> list[np.ndarray]:
+                     visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                     space=None) -> list[np.ndarray]:
     """Connected components of the "closer than ``link_radius`` (and visible)" graph.
 
     positions: ``(N, 2)`` px; visible: optional test ``(a (M, 2), b (M, 2)) -> (M,) bool`` of
-    the segments a -> b (e.g. ``FreeSpace.segment_free``). Returns index arrays (each sorted),
-    ordered by their smallest index; an empty list for N = 0.
+    the segments a -> b; space: or a ``herd_sim.worldmodel.FreeSpace`` whose ``segment_free``
+    is the test (compiled with the links when numba is there: ``group_kernel``). Returns index
+    arrays (each sorted), ordered by their smallest index; an empty list for N = 0.
     """
+    if visible is not None and space is not None:
+        raise ValueError("connected_groups takes a visible test or a space, not both")
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     n = pos.shape[0]
     if n == 0:
         return []
+    if group_kernel.AVAILABLE and visible is None and np.isfinite(pos).all():
+        labels = group_kernel.component_labels(pos, link_radius, space)
+        return [np.flatnonzero(labels == g) for g in range(int(labels.max()) + 1)]
+    if space is not None:
+        visible = space.segment_free
     diff = pos[:, None, :] - pos[None, :, :]
     linked = np.sum(diff * diff, axis=-1) < link_radius * link_radius
     # On Python lists from here: N is a handful of sheep, and numpy calls per pair or per node
@@ -154,13 +163,15 @@ class Group:
 
 def find_groups(positions: np.ndarray, link_radius: float, min_radius: float = 0.0,
                 velocities: np.ndarray | None = None,
-                visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> list[Group]:
-    """Groups of ``positions (N, 2)`` px linked within ``link_radius`` px (see module docstring);
+                visible: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+                space=None) -> list[Group]:
+    """Groups of ``positions (N, 2)`` px linked within ``link_radius`` px (see module docstring;
+    ``visible`` / ``space``: the sight test, as for :func:`connected_groups`);
     ``velocities (N, 2)`` px/s give each group's mean velocity."""
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     vel = np.zeros_like(pos) if velocities is None else np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
     out = []
-    for members in connected_groups(pos, link_radius, visible):
+    for members in connected_groups(pos, link_radius, visible, space):
         centre, radius = enclosing_circle(pos[members])
         # The mean as np.mean computes it (sum, then divide), without its wrapper's overhead.
         velocity = np.add.reduce(vel[members], axis=0) / members.shape[0]

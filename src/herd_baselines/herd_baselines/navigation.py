@@ -178,10 +178,10 @@ class LatticeRoadmap:
         return np.argsort(np.hypot(*(self.nodes - centre).T), kind="stable")[:4]
 
     def _row(self, node: int) -> tuple[np.ndarray, np.ndarray]:
-        """Dijkstra distances and predecessors from ``node`` (cached, LRU)."""
+        """Dijkstra distances and predecessors from ``node`` (cached; the oldest row goes first
+        when full: an exact answer either way, and cheaper to keep than least-recently-used)."""
         hit = self._rows.get(node)
         if hit is not None:
-            self._rows.move_to_end(node)
             return hit
         dist, pred = dijkstra(self.graph, directed=False, indices=node, return_predecessors=True)
         self._rows[node] = (dist, pred)

@@ -44,7 +44,7 @@ class SimpleRule(RuleController):
         """Group to push, push direction (unit), M1, M2 and mode ("drive" or "collect")."""
         p = self.params
         groups = find_groups(obs.sheep_pos, self.link_radius, p.min_radius, obs.sheep_vel,
-                             self.space.segment_free if p.line_of_sight else None)
+                             space=self.space if p.line_of_sight else None)
         if len(groups) > 1 and p.collect:
             big = largest_group(groups, obs.shepherd_pos)
             group = nearest_group(groups, obs.shepherd_pos, exclude=big)

@@ -87,6 +87,26 @@ def test_the_compiled_circle_equals_the_python_one_bit_for_bit():
         assert r == rk and c.tolist() == ck.tolist()
 
 
+@pytest.mark.skipif(not group_kernel.AVAILABLE, reason="numba not installed")
+def test_compiled_groups_with_line_of_sight_are_the_python_ones():
+    from herd_sim.scenarios import make_scene
+    from herd_sim.worldmodel import FreeSpace
+
+    rng = np.random.default_rng(5)
+    for kind, options in (("filter-1", {}), ("fences-4", {"gaps": 2}), ("random", {"density": 0.3})):
+        space = FreeSpace.from_world(make_scene(kind, 3, **options).world)
+        for n in (1, 2, 3, 5, 8, 30):
+            for _ in range(60):
+                pts = rng.uniform(0.0, 250.0, size=2) + rng.normal(0.0, rng.choice([5.0, 15.0, 40.0]), size=(n, 2))
+                python = connected_groups(pts, 25.0, visible=space.segment_free)
+                compiled = connected_groups(pts, 25.0, space=space)
+                assert [g.tolist() for g in compiled] == [g.tolist() for g in python]
+                assert [g.tolist() for g in connected_groups(pts, 25.0)] == \
+                    [g.tolist() for g in grouping.connected_groups(pts, 25.0, visible=lambda a, b: np.ones(len(a), bool))]
+    with pytest.raises(ValueError):
+        connected_groups(np.zeros((2, 2)), 25.0, visible=space.segment_free, space=space)
+
+
 def test_enclosing_circle_rejects_bad_input():
     with pytest.raises(ValueError):
         enclosing_circle(np.zeros((0, 2)))
