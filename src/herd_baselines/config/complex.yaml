@@ -55,6 +55,9 @@ stop_turn_release_speed: 1.5
 stop_turn_max_decisions: 40
 # Decisions after a stop-turn during which none starts (steer from the new side first).
 stop_turn_cooldown: 8
+# false: a memoryless stop-turn, decided afresh at every decision from the trigger's test alone
+# (no duration, release, cooldown or stored direction).
+stop_turn_memory: true
 # Optional (c): swing the steering point by +-swing_angle_deg about C.
 swing: false
 swing_angle_deg: 60.0

@@ -13,6 +13,8 @@
     from the new side. While it lasts, the front point follows the current Vg (the stored
     direction of the trigger once the flock is slow). The counter ``stop_turns`` proves it fires
     (the group's public code silences it in single-shepherd mode; this one does not).
+    ``stop_turn_memory`` false makes it memoryless: stopping at exactly the decisions whose
+    trigger test holds, towards the current velocity (a teacher variant for issue 22).
 (c) optional: **swings** of the steering point by +-``swing_angle_deg`` about C, alternating
     every ``swing_period`` decisions; **preventive turn**: within ``preventive_distance`` of
     M1, the push aims at a point sliding from M1 towards M2, turning the flock before the corner.
@@ -46,6 +48,14 @@ class ComplexRule(SimpleRule):
 
     def _update_stop_turn(self, speed: float, off: float, radius: float, velocity: np.ndarray) -> None:
         p = self.params
+        if not p.stop_turn_memory:
+            was = self._stopping
+            self._stopping = bool(p.stop_turn and radius <= p.stop_turn_max_radius and speed > p.stop_turn_min_speed
+                                  and off > p.stop_turn_angle_deg)
+            if self._stopping:
+                self._stop_dir = unit(velocity)
+                self.stop_turns += not was
+            return
         if self._stopping:
             self._stop_age += 1
             if (speed < p.stop_turn_release_speed or off <= p.stop_turn_angle_deg

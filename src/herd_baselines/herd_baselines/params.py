@@ -152,6 +152,10 @@ class ComplexRuleParams(SimpleRuleParams):
     """Longest stop-turn in decisions (10 s), then normal steering resumes."""
     stop_turn_cooldown: int = 8
     """Decisions after a stop-turn during which none starts (steer from the new side first)."""
+    stop_turn_memory: bool = True
+    """False: a memoryless stop-turn, decided afresh at every decision from what it sees (the
+    trigger's test: compact, faster than ``stop_turn_min_speed``, more than the angle off), with
+    no duration, release, cooldown or stored direction (a teacher a view can explain, issue 22)."""
     swing: bool = False
     """Optional (c): swing the steering point by +-swing_angle_deg about C."""
     swing_angle_deg: float = 60.0
@@ -168,6 +172,7 @@ class ComplexRuleParams(SimpleRuleParams):
         check_number("safe_margin", self.safe_margin, 0.0, 100.0)
         check_number("safe_step_deg", self.safe_step_deg, 5.0, 90.0)
         check_bool("stop_turn", self.stop_turn)
+        check_bool("stop_turn_memory", self.stop_turn_memory)
         check_number("stop_turn_angle_deg", self.stop_turn_angle_deg, 0.0, 180.0)
         check_number("stop_turn_max_radius", self.stop_turn_max_radius, 0.0, 250.0)
         check_number("stop_turn_min_speed", self.stop_turn_min_speed, 0.0, 100.0)

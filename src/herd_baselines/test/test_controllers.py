@@ -252,3 +252,26 @@ def test_arrive_force_is_the_exact_inverse_of_the_shepherd_dynamics():
         v = v + dt * (force * ppm - sh.damping * v) / sh.mass
         p = p + v * dt
     assert np.allclose(p, wanted)
+
+
+def test_a_memoryless_stop_turn_is_decided_afresh_at_every_decision():
+    """stop_turn_memory=False: the trigger's test alone, each decision; no release, cooldown or
+    stored direction (the front follows the current velocity)."""
+    c = ComplexRule(stop_turn_memory=False)
+    c.reset(_open_world(), SimConfig(), 0)
+    c.act(_obs(FLOCK, [0.0, 10.0], [70.0, 124.0]))
+    assert c.mode == "stop_turn" and c.stop_turns == 1
+    # 2 px/s: the rule with memory keeps stopping (above its 1.5 px/s release); this one does
+    # not (below the 3 px/s trigger), and it starts again at once (no cooldown).
+    c.act(_obs(FLOCK, [0.0, 2.0], [105.0, 150.0]))
+    assert c.mode == "drive"
+    c.act(_obs(FLOCK, [0.0, -10.0], [105.0, 150.0]))
+    assert c.mode == "stop_turn" and c.stop_turns == 2
+    g = find_groups(np.array(FLOCK), 25.0, 10.0)[0]
+    assert np.allclose(c.target, g.centre + np.array([0.0, -1.0]) * (g.radius + 12.5))
+    kept = ComplexRule()
+    kept.reset(_open_world(), SimConfig(), 0)
+    kept.act(_obs(FLOCK, [0.0, 10.0], [70.0, 124.0]))
+    kept.act(_obs(FLOCK, [0.0, 2.0], [105.0, 150.0]))
+    assert kept.mode == "stop_turn" and kept.stop_turns == 1
+
