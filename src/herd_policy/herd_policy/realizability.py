@@ -41,8 +41,6 @@ Views (``--view``):
 - ``flock-view``: the same drawing centred on the flock centre instead of the shepherd
   (``Observer(centre="flock")``): the frame moves with the flock, as the actions' rings do, and
   the shepherd is drawn where it stands (4 channels).
-- ``flock-view+vel``: ``flock-view`` plus a fifth channel with the flock's mean velocity, a line
-  from the flock centre (``Views.velocity_frames``): what a memoryless stop-turn decides on.
 
 ``--anchor group`` rings the group the rule pushes instead of the whole flock (the teacher
 ``snapped-target-complex-group``); ``--angles`` / ``--radius-offsets`` change the action set
@@ -68,11 +66,7 @@ from typing import Iterator
 
 import numpy as np
 
-VIEWS = ("view", "view+plan", "flock-view", "flock-view+vel")
-FLOCK_CENTRED = ("flock-view", "flock-view+vel")
-VELOCITY_SECONDS = 2.4
-"""s: the ``flock-view+vel`` line is the flock's mean velocity times this (30 px at the sheep's
-12.5 px/s top speed)."""
+VIEWS = ("view", "view+plan", "flock-view")
 
 
 @dataclass(frozen=True)
@@ -171,7 +165,7 @@ class RealizabilityConfig:
 
     @property
     def in_channels(self) -> int:
-        return 5 if self.view in ("view+plan", "flock-view+vel") else 4
+        return 5 if self.view == "view+plan" else 4
 
     def sim_config(self):
         from herd_sim.evaluate import build_config
@@ -193,7 +187,7 @@ class Views:
 
         env = EnvConfig()
         self.view = view
-        self.observer = Observer(env.planner, env.sheep_mode, centre="flock" if view in FLOCK_CENTRED else "shepherd")
+        self.observer = Observer(env.planner, env.sheep_mode, centre="flock" if view == "flock-view" else "shepherd")
         self.depth = env.frame_stack
         self._blank: dict[tuple, object] = {}
 
@@ -201,26 +195,6 @@ class Views:
         """``(frames (B, 84, 84) uint8, sub-goals (B, 2))`` exactly as the trainer renders them."""
         seen = self.observer.observe(worlds, shepherd, sheep)
         return seen.frames, seen.subgoal
-
-    @staticmethod
-    def velocity_frames(sheep, velocity) -> np.ndarray:
-        """The ``flock-view+vel`` channel ``(B, 84, 84)``: a line (255) from the flock centre along
-        the sheep's mean velocity, ``VELOCITY_SECONDS`` of it, in the frame centred on the flock
-        centre's cell as the flock view is (1 px per px, clipped at the border); a dot at rest.
-        What the complex rule's stop-turn decides on (the group's velocity against the push
-        direction) is in the 4-frame stack only as sub-pixel motion; this draws it."""
-        from herd_sim.episode import flock_centre
-
-        centre = flock_centre(sheep)  # (B, 2)
-        v = np.asarray(velocity, dtype=np.float64).mean(axis=1) * VELOCITY_SECONDS  # (B, 2)
-        t = np.linspace(0.0, 1.0, 61)
-        pts = centre[:, None, :] + t[None, :, None] * v[:, None, :]  # (B, 61, 2)
-        cell = np.floor(centre)
-        col = np.clip(np.floor(pts[..., 0]) - cell[:, None, 0] + 42, 0, 83).astype(np.int64)
-        row = np.clip(cell[:, None, 1] + 42 - np.floor(pts[..., 1]), 0, 83).astype(np.int64)
-        out = np.zeros((len(sheep), 84, 84), dtype=np.uint8)
-        out[np.repeat(np.arange(len(sheep)), t.size), row.ravel(), col.ravel()] = 255
-        return out
 
     def plan_frame(self, world, shepherd, group_sheep, milestone) -> np.ndarray:
         """The ``view+plan`` channel: the pushed group's circle and the milestone on a blank map."""
@@ -328,8 +302,6 @@ def run(episodes, cfg, rc: RealizabilityConfig, n_envs: int, net=None, decisions
         if rc.view == "view+plan":
             extra = np.stack([views.plan_frame(w, s.shepherd_pos[i], s.sheep_pos[i][teachers[i].rule.group.members],
                                                teachers[i].rule.milestone) for w, i in zip(worlds, running)])
-        elif rc.view == "flock-view+vel":
-            extra = views.velocity_frames(s.sheep_pos[running], s.sheep_vel[running])
         # the stacks: a fresh episode repeats its first frame (FrameStack.reset)
         for k, i in enumerate(running):
             if fresh[i]:

@@ -14,7 +14,7 @@ TINY = ["--train-decisions", "96", "--heldout-decisions", "32", "--epochs", "1",
         "--eval-episodes", "1", "--max-steps", "60", "--envs", "2"]
 
 
-@pytest.mark.parametrize("view", ["view", "view+plan", "flock-view", "flock-view+vel"])
+@pytest.mark.parametrize("view", ["view", "view+plan", "flock-view"])
 def test_tiny_measurement_runs_end_to_end(tmp_path, view, capsys):
     out = tmp_path / view
     assert main(TINY + ["--view", view, "--out", str(out)]) == 0
@@ -32,26 +32,8 @@ def test_tiny_measurement_runs_end_to_end(tmp_path, view, capsys):
     import torch
 
     ckpt = torch.load(out / "clone.pt", weights_only=False)
-    assert ckpt["network"]["n_actions"] == 64 and ckpt["network"]["in_channels"] == (5 if view in ("view+plan", "flock-view+vel") else 4)
+    assert ckpt["network"]["n_actions"] == 64 and ckpt["network"]["in_channels"] == (5 if view == "view+plan" else 4)
     assert "held-out agreement" in capsys.readouterr().out
-
-
-def test_the_velocity_channel_draws_the_flocks_mean_velocity_from_its_centre():
-    from herd_policy.realizability import VELOCITY_SECONDS, Views
-
-    sheep = np.array([[[100.2, 50.7], [110.2, 50.7], [105.2, 58.7]]])  # centre (105.2, 53.37): cell (105, 53)
-    vel = np.array([[[5.0, 0.0], [5.0, 0.0], [5.0, 0.0]]])  # 5 px/s along +x
-    frame = Views.velocity_frames(sheep, vel)[0]
-    rows, cols = np.nonzero(frame)
-    length = int(np.floor(105.2 + 5.0 * VELOCITY_SECONDS)) - 105  # 12 px
-    assert set(rows.tolist()) == {42} and cols.min() == 42 and cols.max() == 42 + length
-    up = Views.velocity_frames(sheep, vel[..., ::-1])[0]  # along +y: up the image (row 0 is the top)
-    rows, cols = np.nonzero(up)
-    assert set(cols.tolist()) == {42} and rows.max() == 42 and rows.min() == 42 - (int(np.floor(53.37 + 12.0)) - 53)
-    rest = Views.velocity_frames(sheep, np.zeros_like(vel))[0]
-    assert np.argwhere(rest).tolist() == [[42, 42]]  # a dot at rest
-    far = Views.velocity_frames(sheep, 100.0 * np.ones_like(vel))[0]  # clipped at the border
-    assert far[0, 83] == 255 and far.sum() > 0
 
 
 def test_recorded_stacks_are_the_trainers_views():
