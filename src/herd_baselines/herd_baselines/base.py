@@ -30,6 +30,7 @@ import numpy as np
 from herd_sim.control import Observation
 from herd_sim.params import SimConfig
 from herd_sim.world import World
+from herd_baselines import group_kernel
 from herd_baselines.navigation import PlannerRoadmap, RoadmapQuery, roadmap_for
 from herd_baselines.params import NavigationParams
 from herd_baselines.steering import Steering, unit
@@ -164,6 +165,7 @@ class RuleController:
         ``roadmap`` parameter: herd_planner's milestones or the lattice roadmap; cached across
         episodes with the same geometry).
         """
+        group_kernel.warm_up()  # compiled before the first decision, not during it
         self.cfg = cfg or SimConfig()
         self.steering = Steering(self.cfg)
         self.space = free_space_of(world)

@@ -141,3 +141,24 @@ def component_labels(points: np.ndarray, link_radius: float, space=None) -> np.n
     _labels(np.ascontiguousarray(points[:, 0]), np.ascontiguousarray(points[:, 1]), float(link_radius) * float(link_radius),
             clear, float(origin[0]), float(origin[1]), res, sight, out)
     return out
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel a rule's decision calls, once per
+    process: a cold compile takes ~2 s, longer than the simulator's 2 s decision timeout, so the
+    rules call this when they reset (before the episode's first decision), not in ``act``."""
+    global _warm
+    if _warm or not AVAILABLE:
+        return
+    from herd_sim.worldmodel import FreeSpace
+
+    space = FreeSpace(np.zeros((4, 4), dtype=bool))
+    pts = np.array([[1.0, 1.0], [2.5, 2.0]])
+    enclosing_circle_xy(pts)
+    component_labels(pts, 5.0, space)
+    space.segment_free(pts[0], pts[1])
+    space.segment_free(pts, pts[::-1])
+    _warm = True

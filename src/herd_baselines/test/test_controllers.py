@@ -275,3 +275,16 @@ def test_a_memoryless_stop_turn_is_decided_afresh_at_every_decision():
     kept.act(_obs(FLOCK, [0.0, 2.0], [105.0, 150.0]))
     assert kept.mode == "stop_turn" and kept.stop_turns == 1
 
+
+
+def test_a_rule_compiles_its_kernels_when_it_resets_not_in_its_first_decision(monkeypatch):
+    # A cold numba compile (~2 s) inside act would outlast the simulator's 2 s decision timeout.
+    from herd_baselines import group_kernel
+
+    calls = []
+    monkeypatch.setattr(group_kernel, "warm_up", lambda: calls.append("warm"))
+    c = ComplexRule()
+    c.reset(_open_world(), SimConfig(), 0)
+    assert calls == ["warm"]
+    c.act(_obs(FLOCK, [0.0, 0.0], [70.0, 124.0]))
+    assert calls == ["warm"]
