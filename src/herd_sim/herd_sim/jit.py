@@ -2,7 +2,7 @@
 
 numba is optional at run time: :data:`AVAILABLE` is False where it is not installed or where
 ``HERD_NO_NUMBA`` is set, and every compiled kernel of the project (``pair_kernel``,
-``raster_kernel``, ``herd_baselines.group_kernel``) then runs, or is replaced by, plain Python
+``raster_kernel`` here, the rule controllers' grouping kernel) then runs, or is replaced by, plain Python
 or numpy code with the same answers. Kernels compile on their first call and are cached on disk.
 """
 
