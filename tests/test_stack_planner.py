@@ -2,7 +2,7 @@
 geodesic field (latched ``planner/field*``) and the lockstep run equals the in-process one; and
 the faults: a planner that comes late, dies mid-episode, is slow, or faces an unreachable goal.
 
-Domains 210-229 (other files: e2e 20-59, bags 60-99, controller node 100-119, planner 120-209, 230-231).
+Domains 210-216 (other files: faults 217-229, e2e 20-59, bags 60-99, controller node 100-119, planner 120-209, 230-231).
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ from herd_sim.params import SimConfig
 
 pytestmark = pytest.mark.ros
 
-_DOMAINS = iter(range(210, 230))
+_DOMAINS = iter(range(210, 217))  # tests/test_faults.py: 217-229
 
 
 def bringup(tmp_path, *args, timeout=150):
@@ -55,13 +55,16 @@ def assert_equal_run(ep, ref):
 def test_the_shipped_dqn_with_the_planner_node_succeeds_on_filter1_seed0_in_612_steps(tmp_path):
     from herd_policy.controller import DQNController
 
-    # (a planner timeout above CI's worst field latency: the DQN's model loading and the planner's
-    # field share the cores; at the default 1.5 s the field once came 0.35 s late, a fallback)
+    # A planner timeout above CI's worst field latency (the DQN's model loading and the planner's
+    # field share the cores; at the default 1.5 s the field once came 0.35 s late, a fallback), and
+    # the simulator's decision timeout above that: the controller holds the first state unanswered
+    # while it waits, and a wait past the default 2 s held a zero force for the first decision
+    # (CI, session 21: 767 steps).
     proc, summary, _ = bringup(tmp_path, "--controller", "dqn", "--scenario", "filter-1", "--seed", "0",
-                               "--param", "planner_timeout_s:=10.0")
+                               "--param", "planner_timeout_s:=10.0", "--sim-param", "decision_timeout_s:=15.0")
     assert proc.returncode == 0, proc.stdout + proc.stderr
     (ep,) = summary["episodes"]
-    assert (ep["status"], ep["steps"], ep["planner_source"]) == ("success", "612", "node")
+    assert (ep["status"], ep["steps"], ep["planner_source"], ep["missed_decisions"]) == ("success", "612", "node", "0"), ep
     import torch
 
     threads = torch.get_num_threads()

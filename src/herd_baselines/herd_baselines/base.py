@@ -158,6 +158,12 @@ class RuleController:
         return ""
 
     # -- Controller protocol ---------------------------------------------------------------
+    @staticmethod
+    def warm_up() -> None:
+        """Compile the rules' kernels now (once per process; herd_sim.control's optional hook,
+        which a controller node calls at start-up; ``reset`` calls it too)."""
+        group_kernel.warm_up()
+
     def reset(self, world, cfg: SimConfig | None, seed: int, roadmap: RoadmapQuery | None = None) -> None:
         """Take the world model (a ``World`` or a ``MapWorld``), config and seed of an episode.
 
@@ -165,7 +171,7 @@ class RuleController:
         ``roadmap`` parameter: herd_planner's milestones or the lattice roadmap; cached across
         episodes with the same geometry).
         """
-        group_kernel.warm_up()  # compiled before the first decision, not during it
+        self.warm_up()  # compiled before the first decision, not during it
         self.cfg = cfg or SimConfig()
         self.steering = Steering(self.cfg)
         self.space = free_space_of(world)

@@ -195,3 +195,33 @@ def test_node_rejects_bad_parameters_at_start_up():
                                parameter_overrides=[Parameter(name, value=value)])
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_a_controller_node_warms_its_controller_up_before_it_offers_its_force_topic(monkeypatch):
+    """The simulator waits for a force publisher, then gives each decision 2 s: start-up work (a
+    cold numba compile takes ~2 s) must come before the publisher, never inside the first decision."""
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.parameter import Parameter
+
+    from herd_baselines.base import RuleController
+    from herd_sim.controller_node import ControllerNode
+
+    order = []
+    monkeypatch.setattr(RuleController, "warm_up", staticmethod(lambda: order.append("warm_up")))
+    create = ControllerNode.create_publisher
+
+    def recording(self, msg_type, topic, *args, **kwargs):
+        order.append(topic)
+        return create(self, msg_type, topic, *args, **kwargs)
+
+    monkeypatch.setattr(ControllerNode, "create_publisher", recording)
+    context = rclpy.context.Context()
+    rclpy.init(context=context, domain_id=_domain_id())
+    try:
+        node = ControllerNode("complex", "complex_rule", namespace=f"herd_test_{os.getpid()}_warm", context=context,
+                              parameter_overrides=[Parameter("planner", value="inprocess")])
+        assert "warm_up" in order and "shepherd/force" in order, order
+        assert order.index("warm_up") < order.index("shepherd/force"), order
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=context)

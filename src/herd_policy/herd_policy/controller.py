@@ -154,6 +154,14 @@ class DQNController:
             return f"unusable planner field: {err}"
         return ""
 
+    def warm_up(self) -> None:
+        """One forward pass on a blank stack (herd_sim.control's optional start-up hook): torch's
+        first pass sets up its kernels, which a node does before it offers its force topic. Keeps
+        no state: the episode's decisions are the same with or without it."""
+        c = self.net.config
+        with torch.inference_mode():
+            self.net(torch.zeros((1, int(c["in_channels"]), int(c["frame_size"]), int(c["frame_size"]))))
+
     def reset(self, world, cfg, seed: int) -> None:
         self.world = world
         self.stack = FrameStack(1, int(self.meta["env"].get("frame_stack", 4)))

@@ -91,6 +91,12 @@ class DQNWithFallback:
                     c.use_planner_field(None, world)
         return "; ".join(reasons)
 
+    def warm_up(self) -> None:
+        """Both controllers' start-up work (herd_sim.control's optional hook)."""
+        for c in (self.dqn, self.rule):
+            if callable(getattr(c, "warm_up", None)):
+                c.warm_up()
+
     def reset(self, world, cfg, seed: int) -> None:
         self.dqn.reset(world, cfg, seed)
         self.rule.reset(world, cfg, seed)

@@ -81,3 +81,15 @@ def _fresh_cache():
     ctl.clear_model_cache()
     yield
     ctl.clear_model_cache()
+
+
+def test_warming_up_changes_no_decision(tiny_model):
+    """The nodes' start-up pass (``warm_up``) keeps no state: an episode is the same after it."""
+    cfg = SimConfig().replace(episode={"max_steps": 150})
+    episode = make_episode("filter-1", 5, cfg)
+    cold = run_batch([episode], [DQNWithFallback(model=str(tiny_model))], cfg)[0][0]
+    ctl.clear_model_cache()
+    warm = DQNWithFallback(model=str(tiny_model))
+    warm.warm_up()
+    (again,), _ = run_batch([episode], [warm], cfg)
+    assert (again.status, again.steps, again.shepherd_path_m) == (cold.status, cold.steps, cold.shepherd_path_m)

@@ -198,6 +198,7 @@ def run(args) -> int:
     sim_params.update({k: v for k, v in (("max_steps", args.max_steps), ("n_sheep", args.n_sheep),
                                          ("fear", args.fear), ("config", args.sim_config),
                                          ("realtime_factor", args.realtime_factor)) if v is not None})
+    sim_params.update(simulator_parameters(args))
     argv_sim = [executable("herd_sim", "simulator")] + ros_args(sim_params)
     argv_ctl = [executable("herd_sim", "controller"), args.controller] + ros_args(controller_parameters(args))
     stack = Stack(out, env)
@@ -363,15 +364,27 @@ def controller_parameters(args) -> dict:
     return params
 
 
-def planner_parameters(args) -> dict:
-    """The planner node's ROS parameters: every ``--planner-param NAME:=VALUE``."""
+def _named_values(items, flag: str) -> dict:
+    """``NAME:=VALUE`` items of a repeatable option as a dict (a later NAME wins)."""
     params: dict = {}
-    for item in getattr(args, "planner_param", []):
+    for item in items:
         name, sep, value = item.partition(":=")
         if not sep or not name:
-            raise BringupError(f"--planner-param takes NAME:=VALUE, got {item!r}")
+            raise BringupError(f"{flag} takes NAME:=VALUE, got {item!r}")
         params[name] = value
     return params
+
+
+def planner_parameters(args) -> dict:
+    """The planner node's ROS parameters: every ``--planner-param NAME:=VALUE``."""
+    return _named_values(getattr(args, "planner_param", []), "--planner-param")
+
+
+def simulator_parameters(args) -> dict:
+    """The simulator node's ROS parameters given with ``--sim-param NAME:=VALUE`` (e.g. its
+    lockstep ``decision_timeout_s``); they override the bring-up's own choices. The node refuses
+    a name it does not declare."""
+    return _named_values(getattr(args, "sim_param", []), "--sim-param")
 
 
 def _wait_for_publisher(node, stack: Stack, topic: str, timeout_s: float) -> bool:
@@ -417,6 +430,8 @@ def main(argv=None) -> int:
                          "--no-planner: no planner node, the controller plans in-process (planner:=inprocess)")
     ap.add_argument("--planner-param", action="append", default=[], metavar="NAME:=VALUE",
                     help="a parameter of the planner node (repeatable), e.g. n_nodes:=400")
+    ap.add_argument("--sim-param", action="append", default=[], metavar="NAME:=VALUE",
+                    help="a parameter of the simulator node (repeatable), e.g. decision_timeout_s:=15.0")
     ap.add_argument("--viz", type=int, nargs="?", const=8765, default=None, metavar="PORT",
                     help="also serve the herd topics live to Foxglove on ws://ADDRESS:PORT (default port 8765)")
     ap.add_argument("--viz-address", default="127.0.0.1", help="with --viz: the address to listen on")

@@ -60,6 +60,10 @@ class Controller(Protocol):
     # Optional (not part of the runtime check), see the module docstring:
     #   batch_group: Hashable | None            -- controllers acting together (None: alone)
     #   @classmethod act_batch(cls, controllers, observations) -> np.ndarray (B, 2)
+    #   warm_up() -> None                        -- one-off start-up work (compiling kernels, a first
+    #                                               network pass) that a ROS node runs before it
+    #                                               offers its force topic, so that it never falls
+    #                                               into a decision's time budget
 
 
 def batch_groups(controllers: Sequence, indices) -> tuple[list[list[int]], list[int]]:

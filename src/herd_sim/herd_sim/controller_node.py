@@ -60,6 +60,7 @@ from sensor_msgs.msg import PointCloud2
 from herd_sim import messages as m
 from herd_sim import topics
 from herd_sim import planning
+from herd_sim.ros_params import refuse_undeclared
 from herd_sim.controller_shell import PLANNER_TIMEOUT_S, VELOCITY_SOURCES, ControllerShell, Decision
 from herd_sim.controllers import available, default_params_file, make_controller, node_class
 from herd_sim.params import load_config
@@ -126,6 +127,11 @@ class ControllerNode(Node):
         if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not 0.0 <= timeout <= 60.0:
             raise ValueError(f"planner_timeout_s must be a number of seconds in [0, 60], got {timeout!r}")
         ctrl, described = self.build_controller(name, params_file)
+        # One-off start-up work before the force publisher exists: the simulator waits for that
+        # publisher, but not for a decision (2 s); a cold numba compile alone takes ~2 s.
+        warm_up = getattr(ctrl, "warm_up", None)
+        if callable(warm_up):
+            warm_up()
         self.shell = ControllerShell(ctrl, load_config(sim_config or None), self.get_parameter("seed").value, source,
                                      planner=planner, planner_timeout_s=float(timeout))
 
@@ -165,13 +171,9 @@ class ControllerNode(Node):
         return super().destroy_node()
 
     def _refuse_undeclared(self) -> None:
-        """ValueError for a ``-p name:=value`` the node never declared (a typo, or a parameter
-        of another controller's node): rclpy would ignore it silently."""
-        given = {name for name in self._parameter_overrides if "." not in name}
-        unknown = sorted(given - set(self._parameters))
-        if unknown:
-            raise ValueError(f"unknown parameter(s) {unknown} for the {self.get_parameter('controller').value} "
-                             f"controller node; it declares {sorted(self._parameters)}")
+        """ValueError for a parameter the node never declared (a typo, or a parameter of another
+        controller's node)."""
+        refuse_undeclared(self, f"the {self.get_parameter('controller').value} controller node")
 
     def build_controller(self, name: str, params_file: str):
         """The controller this node drives and a description for the log (override to build

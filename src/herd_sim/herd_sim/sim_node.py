@@ -67,7 +67,7 @@ from herd_sim.lockstep import (TIMEOUT_RANGES, Advance, ControllerLost, Lockstep
                                Resend)
 from herd_sim.params import BehaviorRandomization, load_config
 from herd_sim.realtime import RealtimeSchedule
-from herd_sim.ros_params import float_range, int_range
+from herd_sim.ros_params import float_range, int_range, refuse_undeclared
 from herd_sim.ros_stop import quiet_half_built_tasks
 from herd_sim.scenarios import SCENARIOS
 from herd_sim.sequence import EpisodeSequence
@@ -110,6 +110,7 @@ class SimulatorNode(Node):
         duration("settle_s", "lockstep: pause after the controller appears")
         duration("resend_s", "lockstep: re-send an unanswered state after")
         self.declare_parameter("shutdown_when_done", True, ParameterDescriptor(description="exit after the last episode"))
+        refuse_undeclared(self, "the simulator node")
         self.add_on_set_parameters_callback(self._on_set)
 
         p = {n: self.get_parameter(n).value for n in self._parameters}

@@ -1,6 +1,8 @@
 """The bring-up's readiness rule: the simulator starts only when the recorder holds every herd
 topic that has a publisher (pure: graph snapshots as dicts, no ROS)."""
 
+import pytest
+
 from herd_sim.bringup import RECORDER_NODE, unrecorded_topics
 
 
@@ -24,16 +26,21 @@ def test_topics_the_recorder_cannot_or_would_not_take_do_not_hold_the_start():
 def test_the_planner_option_sets_the_controllers_planner_and_rows_show_its_source():
     import argparse
 
-    from herd_sim.bringup import _episode_rows, controller_parameters, merge_controller_status, planner_parameters
+    from herd_sim.bringup import (BringupError, _episode_rows, controller_parameters, merge_controller_status,
+                                  planner_parameters, simulator_parameters)
 
-    def args(planner, params=(), planner_params=()):
+    def args(planner, params=(), planner_params=(), sim_params=()):
         return argparse.Namespace(model=None, fallback="", param=list(params), planner=planner,
-                                  planner_param=list(planner_params))
+                                  planner_param=list(planner_params), sim_param=list(sim_params))
 
     assert controller_parameters(args(True))["planner"] == "node"
     assert controller_parameters(args(False))["planner"] == "inprocess"
     assert controller_parameters(args(True, ["planner_timeout_s:=3.0"]))["planner_timeout_s"] == "3.0"
     assert planner_parameters(args(True, planner_params=["n_nodes:=400"])) == {"n_nodes": "400"}
+    assert simulator_parameters(args(True, sim_params=["decision_timeout_s:=15.0", "resend_s:=1"])) == {
+        "decision_timeout_s": "15.0", "resend_s": "1"}
+    with pytest.raises(BringupError, match="--sim-param takes NAME:=VALUE"):
+        simulator_parameters(args(True, sim_params=["decision_timeout_s=15"]))
     end = {"episode": "0", "seed": "0", "status": "success", "steps": "612", "shepherd_path_m": "188.1",
            "flock_path_m": "50.9"}
     status = {"0": {"episode": "0", "planner": "node", "planner_source": "fallback", "planner_wait_s": "1.502",

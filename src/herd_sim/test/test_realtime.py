@@ -164,3 +164,24 @@ def test_the_start_waits_for_the_episode_subscribers_it_is_told_of():
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_the_simulator_refuses_a_parameter_it_does_not_declare_naming_it():
+    """A typo (here in bring-up's ``--sim-param``) stops the node at start-up instead of being
+    ignored, as the controller nodes do."""
+    rclpy = pytest.importorskip("rclpy")
+    from rclpy.parameter import Parameter
+
+    from herd_sim.sim_node import SimulatorNode
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=232)
+    try:
+        with pytest.raises(ValueError, match=r"unknown parameter\(s\) \['decision_timeout'\] for the simulator node"):
+            SimulatorNode(context=ctx, parameter_overrides=[Parameter("scenario", value="open"),
+                                                            Parameter("decision_timeout", value=15.0)])
+        node = SimulatorNode(context=ctx, parameter_overrides=[Parameter("decision_timeout_s", value=15.0)])
+        assert node.get_parameter("decision_timeout_s").value == 15.0
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
