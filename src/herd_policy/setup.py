@@ -11,6 +11,7 @@ CONSOLE_SCRIPTS = [
     "diagnose = herd_policy.diagnose:main",
     "snapshots = herd_policy.snapshots:main",
     "realizability = herd_policy.realizability:main",
+    "state_realizability = herd_policy.state_realizability:main",
 ]
 
 setup(
@@ -42,6 +43,7 @@ setup(
             # The complex rule's steering target snapped to 64 flock-relative points, tracked (issue 22).
             "snapped-target-complex = herd_policy.expert:snapped_target_complex",
             "snapped-target-complex-group = herd_policy.expert:snapped_target_complex_group",
+            "snapped-target-complex-milestone = herd_policy.expert:snapped_target_complex_milestone",
         ],
         "herd.controller_nodes": [
             "dqn = herd_policy.policy_node:PolicyNode",

@@ -9,7 +9,9 @@ demonstrations that ``herd_policy.demos`` records for pre-training.
 
 :class:`SnappedTargetRule` (``snapped-target-complex``, ``snapped-target-complex-group``) is the
 teacher of the steering-point actions (``herd_policy.steering_actions``, issue 22): the rule's
-steering target snapped to the nearest action point, executed by the rule's own tracker.
+steering target snapped to the nearest action point, executed by the rule's own tracker;
+``snapped-target-complex-milestone`` measures the action angles from the roadmap milestone's
+direction instead of the world's x axis (``herd_policy.state_view``, the milestone frame).
 """
 
 from __future__ import annotations
@@ -92,21 +94,32 @@ class SnappedTargetRule(_ForwardsPlannerField):
     ``anchor``: the sheep whose circle the rings are about: ``flock`` (all sheep: the circle the
     default view draws) or ``group`` (the group the rule pushes this decision, its grouping being
     a function of the observation: in collect mode a sub-group of a split flock).
+
+    ``frame``: ``world`` (angles from the world's +x) or ``milestone`` (from the direction of the
+    rule's roadmap milestone M1 seen from the anchor's centre: ``herd_policy.state_view.frame_of``
+    on the rule's own roadmap and milestone distance; :meth:`heading_of`).
     """
 
     ANCHORS = ("flock", "group")
 
-    def __init__(self, rule: str = "complex-steering", actions=None, anchor: str = "flock", **rule_params):
+    def __init__(self, rule: str = "complex-steering", actions=None, anchor: str = "flock", frame: str = "world",
+                 **rule_params):
+        from herd_policy.state_view import FRAMES
+
         if anchor not in self.ANCHORS:
             raise ValueError(f"anchor must be one of {self.ANCHORS}, got {anchor!r}")
+        if frame not in FRAMES:
+            raise ValueError(f"frame must be one of {FRAMES}, got {frame!r}")
         self.anchor = anchor
+        self.frame = frame
         self.rule = make_controller(rule, **rule_params)
         if not (callable(getattr(self.rule, "steering_target", None)) and callable(getattr(self.rule, "track", None))):
             raise ValueError(f"controller {rule!r} has no steering_target(obs) and track(obs, target)")
         if isinstance(actions, dict):
             actions = steering_actions.SteeringActionParams(**actions)
         self.actions = actions or steering_actions.SteeringActionParams()
-        self.name = f"snapped-target-{rule.removesuffix('-steering')}" + ("-group" if anchor == "group" else "")
+        self.name = (f"snapped-target-{rule.removesuffix('-steering')}" + ("-group" if anchor == "group" else "")
+                     + ("-milestone" if frame == "milestone" else ""))
         self.last_action: int | None = None
         self.anchor_sheep: np.ndarray | None = None
         self.decisions = 0
@@ -139,7 +152,7 @@ class SnappedTargetRule(_ForwardsPlannerField):
             self.last_action = None
             return None
         self.anchor_sheep = self.anchor_of(obs)
-        action = steering_actions.nearest_action(target, self.anchor_sheep, self.actions)
+        action = steering_actions.nearest_action(target, self.anchor_sheep, self.actions, self.heading_of(obs))
         if self.last_action is not None and action != self.last_action:
             self.label_changes += 1
         self.decisions += 1
@@ -152,10 +165,20 @@ class SnappedTargetRule(_ForwardsPlannerField):
         sheep = np.asarray(obs.sheep_pos, dtype=np.float64).reshape(-1, 2)
         return sheep if self.anchor == "flock" else sheep[self.rule.group.members]
 
+    def heading_of(self, obs) -> float | None:
+        """The frame's heading (rad) for ``obs``: None in the world frame; in the milestone frame
+        the direction of M1 from the anchor's centre (0 when M1 is there)."""
+        if self.frame == "world":
+            return None
+        from herd_policy.state_view import frame_of
+
+        return frame_of(self.anchor_of(obs), obs.goal, self.rule.roadmap, self.rule.params.milestone_distance).heading
+
     def track(self, obs, action: int) -> np.ndarray:
         """The force of steering-point ``action`` for ``obs`` (the rule's tracker), the rings
-        about :meth:`anchor_of` ``obs``."""
-        return self.rule.track(obs, steering_actions.target_of(int(action), self.anchor_of(obs), self.actions))
+        about :meth:`anchor_of` ``obs``, the angles in the frame of :meth:`heading_of`."""
+        return self.rule.track(obs, steering_actions.target_of(int(action), self.anchor_of(obs), self.actions,
+                                                               self.heading_of(obs)))
 
     def act(self, obs) -> np.ndarray:
         action = self.rule_action(obs)
@@ -166,6 +189,12 @@ def snapped_target_complex(**params) -> SnappedTargetRule:
     """Registry factory ``snapped-target-complex``: the complex rule's steering target snapped to
     the 64 steering-point actions, executed through its tracker (the teacher of issue 22)."""
     return SnappedTargetRule("complex-steering", **params)
+
+
+def snapped_target_complex_milestone(**params) -> SnappedTargetRule:
+    """Registry factory ``snapped-target-complex-milestone``: as ``snapped-target-complex`` with
+    the action angles measured from the roadmap milestone's direction (the milestone frame)."""
+    return SnappedTargetRule("complex-steering", frame="milestone", **params)
 
 
 def snapped_target_complex_group(**params) -> SnappedTargetRule:

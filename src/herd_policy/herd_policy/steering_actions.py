@@ -7,7 +7,10 @@ rings about the flock, in world-frame angles: action ``a`` with ``ring = a // an
     target = C + (R + radius_offsets[ring]) * (cos theta_k, sin theta_k),
     theta_k = angle_offset_deg + k * 360 / angles     (0 = +x, counter-clockwise)
 
-with C and R the flock circle the local view draws (``herd_policy.render.flock_circle``: the
+(``heading`` = 0, the world frame; with a ``heading`` h every theta_k is turned by h: the
+milestone frame of ``herd_policy.state_view`` measures the angles from the direction C -> M1 of
+the roadmap milestone, so that "straight behind the flock" is one action wherever the path
+goes) with C and R the flock circle the local view draws (``herd_policy.render.flock_circle``: the
 sheep mean and the largest sheep distance to it), so every action point is defined by what the
 view shows. A tracker (the controller ``complex-steering``, found by name) turns the point
 into a force over the decision period, exactly as the complex rule steers to its own point.
@@ -78,29 +81,41 @@ class SteeringActionParams:
         return a // self.angles, a % self.angles
 
 
-def action_points(sheep_pos, params: SteeringActionParams = SteeringActionParams()) -> np.ndarray:
-    """Every action's point: ``(..., n_actions, 2)`` px for sheep ``(..., N, 2)``."""
+def _turned(directions: np.ndarray, heading) -> np.ndarray:
+    """``directions (angles, 2)`` turned counter-clockwise by ``heading`` rad (scalar or ``(...,)``):
+    ``(..., angles, 2)``."""
+    h = np.asarray(heading, dtype=np.float64)[..., None]
+    c, s = np.cos(h), np.sin(h)
+    x, y = directions[:, 0], directions[:, 1]
+    return np.stack([c * x - s * y, s * x + c * y], axis=-1)
+
+
+def action_points(sheep_pos, params: SteeringActionParams = SteeringActionParams(), heading=None) -> np.ndarray:
+    """Every action's point: ``(..., n_actions, 2)`` px for sheep ``(..., N, 2)``; ``heading``
+    (rad, scalar or ``(...,)``; None = 0, the world frame, with the world frame's arithmetic)
+    turns every direction."""
     centre, radius = flock_circle(sheep_pos)  # (..., 2), (...)
     dist = radius[..., None] + np.asarray(params.radius_offsets, dtype=np.float64)  # (..., rings)
-    pts = centre[..., None, None, :] + dist[..., :, None, None] * params.directions()  # (..., rings, angles, 2)
+    directions = params.directions() if heading is None else _turned(params.directions(), heading)[..., None, :, :]
+    pts = centre[..., None, None, :] + dist[..., :, None, None] * directions  # (..., rings, angles, 2)
     return pts.reshape(pts.shape[:-3] + (params.n_actions, 2))
 
 
-def target_of(action, sheep_pos, params: SteeringActionParams = SteeringActionParams()) -> np.ndarray:
+def target_of(action, sheep_pos, params: SteeringActionParams = SteeringActionParams(), heading=None) -> np.ndarray:
     """The point of ``action`` (an int, or ``(B,)`` with sheep ``(B, N, 2)``): ``(2,)`` / ``(B, 2)`` px."""
     a = np.asarray(action)
     params.split(a)  # validates
-    pts = action_points(sheep_pos, params)
+    pts = action_points(sheep_pos, params, heading)
     if a.ndim == 0:
         return pts[..., int(a), :].copy()
     return np.take_along_axis(pts, a.reshape(a.shape + (1, 1)).astype(np.int64), axis=-2)[..., 0, :]
 
 
-def nearest_action(target, sheep_pos, params: SteeringActionParams = SteeringActionParams()):
+def nearest_action(target, sheep_pos, params: SteeringActionParams = SteeringActionParams(), heading=None):
     """Index of the action point nearest to ``target``: an int for ``(2,)`` with sheep ``(N, 2)``,
     ``(B,)`` for ``(B, 2)`` with ``(B, N, 2)``. A target that is an action point gives that action."""
     t = np.asarray(target, dtype=np.float64)
-    pts = action_points(sheep_pos, params)
+    pts = action_points(sheep_pos, params, heading)
     d2 = np.sum((pts - t[..., None, :]) ** 2, axis=-1)
     best = np.argmin(d2, axis=-1)
     return int(best) if best.ndim == 0 else best

@@ -118,3 +118,24 @@ def test_the_group_anchored_teacher_rings_the_pushed_group():
         sim.step(force[None])
     with pytest.raises(ValueError):
         SnappedTargetRule(anchor="goal")
+
+
+def test_a_heading_turns_every_action_point_about_the_flock_centre():
+    p = SteeringActionParams()
+    centre, _ = flock_circle(SHEEP)
+    h = 0.7
+    rot = np.array([[np.cos(h), -np.sin(h)], [np.sin(h), np.cos(h)]])
+    for a in range(p.n_actions):
+        np.testing.assert_allclose(target_of(a, SHEEP, p, heading=h) - centre, rot @ (target_of(a, SHEEP, p) - centre),
+                                   rtol=0, atol=1e-9)
+    assert np.array_equal(action_points(SHEEP, p, heading=0.0), action_points(SHEEP, p))  # 0 = the world frame
+    # a quarter turn: direction 0 points along +y, i.e. world action 4's point
+    np.testing.assert_allclose(target_of(0, SHEEP, p, heading=np.pi / 2), target_of(4, SHEEP, p), atol=1e-9)
+    rng = np.random.default_rng(2)
+    batch = rng.uniform(20, 230, size=(6, 1, 2)) + rng.normal(0, 6, size=(6, 3, 2))
+    headings = rng.uniform(-np.pi, np.pi, size=6)
+    acts = rng.integers(0, p.n_actions, size=6)
+    pts = target_of(acts, batch, p, heading=headings)
+    for k in range(6):
+        np.testing.assert_array_equal(pts[k], target_of(int(acts[k]), batch[k], p, heading=headings[k]))
+    assert nearest_action(pts, batch, p, heading=headings).tolist() == acts.tolist()
