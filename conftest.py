@@ -61,6 +61,24 @@ def tiny_steering_model(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="session")
+def tiny_state_clone(tmp_path_factory):
+    """An untrained MLP of the state-mlp controller (seeded, milestone frame, its last layer
+    scaled so that its choice varies with the state)."""
+    import torch
+
+    from herd_policy.state_realizability import save_student, student
+    from herd_policy.state_view import state_dim
+
+    torch.manual_seed(5)
+    net = student(state_dim(3), 64, 16)
+    with torch.no_grad():
+        net[-1].weight.mul_(20.0)
+    path = tmp_path_factory.mktemp("clone") / "tiny_state_clone.pt"
+    save_student(path, net, state_dim(3), 16, "milestone")
+    return path
+
+
 # -- a controller package that exists only for the tests -----------------------------------
 # It declares nothing but its entry point: ``toy_site`` writes, into a temporary folder, a module
 # ``herd_toy`` and the installed-dist metadata (``herd_toy-0.1.dist-info/entry_points.txt``) that

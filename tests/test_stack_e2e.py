@@ -350,3 +350,24 @@ def test_interrupting_the_bringup_leaves_no_process_behind(tmp_path):
     from herd_sim.bag.reader import iter_messages
 
     assert sum(1 for _ in iter_messages(tmp_path / "run.mcap", topics=["/herd/map"])) >= 1
+
+
+def test_the_state_mlp_node_matches_the_in_process_controller(tmp_path, tiny_state_clone):
+    """The compact-state clone (state-mlp) in its node, on the planner node's roadmap: the episode
+    equals the in-process one; a missing clone file stops the node with the file's name."""
+    from herd_policy.state_policy import StateMLPController
+
+    proc, summary, _ = bringup(tmp_path, "--controller", "state-mlp", "--model", str(tiny_state_clone),
+                               "--scenario", "filter-1", "--seed", "0", "--max-steps", "250")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (ep,) = summary["episodes"]
+    ctl = StateMLPController(model=str(tiny_state_clone))
+    (ref,) = in_process(lambda: ctl, "filter-1", [0], 250)
+    assert ep["planner_source"] == "node" and ep["missed_decisions"] == "0"
+    assert (ep["status"], int(ep["steps"])) == (ref.status, ref.steps)
+    assert float(ep["shepherd_path_m"]) == pytest.approx(ref.shepherd_path_m, abs=1e-6)
+    assert ctl.label_changes > 0  # its choice moved with the state
+    proc, _, out = bringup(tmp_path / "missing", "--controller", "state-mlp", "--model", str(tmp_path / "nope.pt"),
+                           timeout=90)
+    assert proc.returncode == 4 and "a process died: controller" in proc.stderr, proc.stdout + proc.stderr
+    assert "nope.pt: not a state clone file" in (out / "controller.log").read_text()

@@ -44,10 +44,13 @@ setup(
             "snapped-target-complex = herd_policy.expert:snapped_target_complex",
             "snapped-target-complex-group = herd_policy.expert:snapped_target_complex_group",
             "snapped-target-complex-milestone = herd_policy.expert:snapped_target_complex_milestone",
+            # An MLP clone on the compact state (state_realizability's clone file), tracked (issue 22).
+            "state-mlp = herd_policy.state_policy:StateMLPController",
         ],
         "herd.controller_nodes": [
             "dqn = herd_policy.policy_node:PolicyNode",
             "dqn-fallback = herd_policy.policy_node:PolicyNode",
+            "state-mlp = herd_policy.state_policy_node:StatePolicyNode",
         ],
     },
 )

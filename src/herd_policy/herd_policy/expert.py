@@ -137,6 +137,10 @@ class SnappedTargetRule(_ForwardsPlannerField):
     def stop_turns(self) -> int:
         return int(getattr(self.rule, "stop_turns", 0))
 
+    def warm_up(self) -> None:
+        """The rule's start-up work (herd_sim.control's optional hook: its compiled kernels)."""
+        self.rule.warm_up()
+
     def reset(self, world, cfg, seed: int) -> None:
         self.rule.reset(world, cfg, seed)
         self.last_action = None

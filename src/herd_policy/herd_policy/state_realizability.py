@@ -209,6 +209,13 @@ def closed_loop(cfg, sc: StateRealizabilityConfig, net=None) -> dict:
     return out
 
 
+def save_student(path, net, dim: int, hidden: int, frame: str) -> None:
+    """A clone file: the MLP's ``state_dict``, its input size, hidden width and frame."""
+    import torch
+
+    torch.save({"state_dict": net.state_dict(), "dim": int(dim), "hidden": int(hidden), "frame": str(frame)}, path)
+
+
 def load_student(path):
     """(MLP, frame) of a ``clone_round<r>.pt`` file; ValueError naming the file when it is not one."""
     import torch
@@ -253,8 +260,7 @@ def measure(sc: StateRealizabilityConfig, out: Path | None = None, log=print) ->
         log(f"round {r}: {row}")
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-            torch.save({"state_dict": net.state_dict(), "dim": int(x.shape[1]), "hidden": sc.hidden,
-                        "frame": sc.frame}, out / f"clone_round{r}.pt")
+            save_student(out / f"clone_round{r}.pt", net, x.shape[1], sc.hidden, sc.frame)
             (out / "summary.json").write_text(json.dumps(summary, indent=1))
     summary["wall_s"] = time.perf_counter() - t0
     if out is not None:

@@ -123,3 +123,25 @@ def test_the_state_realizability_measurement_runs_end_to_end_on_a_tiny_fixture(t
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a clone")
     assert main(["--evaluate", str(bad)]) == 2
+
+
+def test_the_state_mlp_controller_acts_as_the_measurements_closed_loop(tiny_state_clone):
+    """``evaluate --controller state-mlp --model CLONE`` reproduces ``state_realizability
+    --evaluate CLONE``: the same episodes, step for step."""
+    from herd_policy.state_policy import StateMLPController
+    from herd_policy.state_realizability import load_student, run
+    from herd_sim.control import run_batch
+    from herd_sim.controllers import available
+
+    assert "state-mlp" in available()
+    sc = StateRealizabilityConfig(max_steps=120, envs=4)
+    cfg = sc.sim_config()
+    episodes = [make_episode(k, 2_000_000 + j, cfg) for k in sc.scenarios for j in range(2)]
+    net, frame = load_student(tiny_state_clone)
+    assert frame == "milestone"
+    _, _, measured = run(episodes, cfg, sc, net=net)
+    results, _ = run_batch(episodes, [StateMLPController(model=str(tiny_state_clone)) for _ in episodes], cfg)
+    assert sorted((r["scenario"], r["seed"], r["status"], r["steps"]) for r in measured) == \
+        sorted((r.scenario, r.seed, r.status, r.steps) for r in results)
+    with pytest.raises(ValueError, match="needs model"):
+        StateMLPController()

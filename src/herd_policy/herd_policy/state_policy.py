@@ -1,0 +1,54 @@
+"""``state-mlp``: a steering-point policy acting on the compact state (issue 22).
+
+The controller of a clone file written by ``state_realizability`` (``clone_round<r>.pt``: the
+MLP, its input size and its frame). Each decision it computes the frame and the compact state
+(``herd_policy.state_view``) from the observation, the world's free space and the roadmap of
+its tracker, takes the greedy action of the MLP, and executes that steering point through the
+complex rule's tracker (``complex-steering``'s ``track``, the action angles turned by the
+frame's heading) exactly as the measurement's closed loop does, so ``evaluate --controller
+state-mlp --model CLONE`` reproduces ``state_realizability --evaluate CLONE`` episode for episode.
+Registered in ``herd.controllers``; it runs in herd_sim's controller node like a rule
+(``bringup --controller state-mlp --model CLONE``), planner field included (forwarded to the
+tracker, whose roadmap then gives the milestones).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from herd_policy.expert import SnappedTargetRule
+from herd_policy.state_view import StateViewParams, frame_of, state_vector
+from herd_policy.steering_actions import target_of
+
+
+class StateMLPController(SnappedTargetRule):
+    """An MLP clone on the compact state behind the complex rule's tracker (see the module)."""
+
+    def __init__(self, model: str | None = None, **rule_params):
+        from herd_policy.state_realizability import load_student
+
+        if not model:
+            raise ValueError("state-mlp needs model: a state_realizability clone file (clone_round<r>.pt)")
+        self.net, frame = load_student(model)
+        super().__init__("complex-steering", frame=frame, **rule_params)
+        self.name = "state-mlp"
+        self.view = StateViewParams(frame=frame)
+        self.last_state: np.ndarray | None = None
+
+    def act(self, obs) -> np.ndarray:
+        import torch
+
+        checked = self.rule._ready(obs)  # None (mode invalid) for an unusable observation
+        if checked is None:
+            self.last_action = None
+            return np.zeros(2)
+        frame = frame_of(checked.sheep_pos, checked.goal, self.rule.roadmap, self.rule.params.milestone_distance,
+                         self.frame)
+        x = state_vector(checked, frame, self.rule.space, self.actions, self.view)
+        with torch.inference_mode():
+            action = int(self.net(torch.from_numpy(x[None])).argmax(dim=1)[0])
+        if self.last_action is not None and action != self.last_action:
+            self.label_changes += 1
+        self.decisions += 1
+        self.last_action, self.last_state = action, x
+        return self.rule.track(checked, target_of(action, checked.sheep_pos, self.actions, frame.heading))
