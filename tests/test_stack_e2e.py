@@ -370,4 +370,4 @@ def test_the_state_mlp_node_matches_the_in_process_controller(tmp_path, tiny_sta
     proc, _, out = bringup(tmp_path / "missing", "--controller", "state-mlp", "--model", str(tmp_path / "nope.pt"),
                            timeout=90)
     assert proc.returncode == 4 and "a process died: controller" in proc.stderr, proc.stdout + proc.stderr
-    assert "nope.pt: not a state clone file" in (out / "controller.log").read_text()
+    assert "model file not found" in (out / "controller.log").read_text()

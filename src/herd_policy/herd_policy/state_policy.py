@@ -7,6 +7,8 @@ its tracker, takes the greedy action of the MLP, and executes that steering poin
 complex rule's tracker (``complex-steering``'s ``track``, the action angles turned by the
 frame's heading) exactly as the measurement's closed loop does, so ``evaluate --controller
 state-mlp --model CLONE`` reproduces ``state_realizability --evaluate CLONE`` episode for episode.
+Given no model it loads the shipped clone :data:`SHIPPED_CLONE` (share/herd_policy/models/, with
+its card); a bare file name is looked up among the shipped models.
 Registered in ``herd.controllers``; it runs in herd_sim's controller node like a rule
 (``bringup --controller state-mlp --model CLONE``), planner field included (forwarded to the
 tracker, whose roadmap then gives the milestones).
@@ -17,8 +19,13 @@ from __future__ import annotations
 import numpy as np
 
 from herd_policy.expert import SnappedTargetRule
+from herd_policy.model import resolve_model_path
 from herd_policy.state_view import StateViewParams, frame_of, state_vector
 from herd_policy.steering_actions import target_of
+
+
+SHIPPED_CLONE = "state-mlp-milestone-r12.pt"
+"""The clone ``state-mlp`` loads when given none: 12 DAgger rounds in the milestone frame."""
 
 
 class StateMLPController(SnappedTargetRule):
@@ -27,9 +34,8 @@ class StateMLPController(SnappedTargetRule):
     def __init__(self, model: str | None = None, **rule_params):
         from herd_policy.state_realizability import load_student
 
-        if not model:
-            raise ValueError("state-mlp needs model: a state_realizability clone file (clone_round<r>.pt)")
-        self.net, frame = load_student(model)
+        self.model_path = resolve_model_path(model or SHIPPED_CLONE)  # ModelError (a ValueError): not found
+        self.net, frame = load_student(self.model_path)
         super().__init__("complex-steering", frame=frame, **rule_params)
         self.name = "state-mlp"
         self.view = StateViewParams(frame=frame)

@@ -17,6 +17,6 @@ from herd_sim.controller_node import ControllerNode
 class StatePolicyNode(ControllerNode):
     def build_controller(self, name, params_file):
         self.declare_parameter("model", "", ParameterDescriptor(
-            description="state_realizability clone file (clone_round<r>.pt)", read_only=True))
-        model = self.get_parameter("model").value
-        return StateMLPController(model=model), model
+            description="state_realizability clone file ('' = the shipped state-mlp-milestone-r12.pt)", read_only=True))
+        ctrl = StateMLPController(model=self.get_parameter("model").value or None)
+        return ctrl, str(ctrl.model_path)

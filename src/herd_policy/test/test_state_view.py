@@ -143,5 +143,7 @@ def test_the_state_mlp_controller_acts_as_the_measurements_closed_loop(tiny_stat
     results, _ = run_batch(episodes, [StateMLPController(model=str(tiny_state_clone)) for _ in episodes], cfg)
     assert sorted((r["scenario"], r["seed"], r["status"], r["steps"]) for r in measured) == \
         sorted((r.scenario, r.seed, r.status, r.steps) for r in results)
-    with pytest.raises(ValueError, match="needs model"):
-        StateMLPController()
+    with pytest.raises(ValueError, match="model file not found"):
+        StateMLPController(model="/nonexistent/clone.pt")
+    shipped = StateMLPController()  # the shipped clone, from the installed share folder
+    assert shipped.model_path.name == "state-mlp-milestone-r12.pt" and shipped.frame == "milestone"
