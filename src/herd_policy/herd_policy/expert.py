@@ -122,6 +122,7 @@ class SnappedTargetRule(_ForwardsPlannerField):
                      + ("-milestone" if frame == "milestone" else ""))
         self.last_action: int | None = None
         self.anchor_sheep: np.ndarray | None = None
+        self._frame: tuple | None = None  # (observation, its Frame): one roadmap query a decision
         self.decisions = 0
         self.label_changes = 0
 
@@ -145,6 +146,7 @@ class SnappedTargetRule(_ForwardsPlannerField):
         self.rule.reset(world, cfg, seed)
         self.last_action = None
         self.anchor_sheep = None
+        self._frame = None
         self.decisions = 0
         self.label_changes = 0
 
@@ -169,14 +171,24 @@ class SnappedTargetRule(_ForwardsPlannerField):
         sheep = np.asarray(obs.sheep_pos, dtype=np.float64).reshape(-1, 2)
         return sheep if self.anchor == "flock" else sheep[self.rule.group.members]
 
+    def frame_for(self, obs):
+        """The ``herd_policy.state_view.Frame`` of ``obs`` in this teacher's frame: the anchor's
+        circle, the heading and the milestones (from the rule's roadmap and milestone distance).
+        Kept for the observation object it was made for, so that labelling, tracking and the
+        student's state of one decision share one roadmap query."""
+        if self._frame is not None and self._frame[0] is obs:
+            return self._frame[1]
+        from herd_policy.state_view import frame_of
+
+        frame = frame_of(self.anchor_of(obs), obs.goal, self.rule.roadmap, self.rule.params.milestone_distance,
+                         self.frame)
+        self._frame = (obs, frame)
+        return frame
+
     def heading_of(self, obs) -> float | None:
         """The frame's heading (rad) for ``obs``: None in the world frame; in the milestone frame
         the direction of M1 from the anchor's centre (0 when M1 is there)."""
-        if self.frame == "world":
-            return None
-        from herd_policy.state_view import frame_of
-
-        return frame_of(self.anchor_of(obs), obs.goal, self.rule.roadmap, self.rule.params.milestone_distance).heading
+        return None if self.frame == "world" else self.frame_for(obs).heading
 
     def track(self, obs, action: int) -> np.ndarray:
         """The force of steering-point ``action`` for ``obs`` (the rule's tracker), the rings

@@ -69,6 +69,15 @@ import numpy as np
 VIEWS = ("view", "view+plan", "flock-view")
 
 
+def check_integers(config, names, low: int) -> None:
+    """ValueError naming the first of the fields ``names`` of ``config`` that is not an integer
+    (a bool is not) of at least ``low``."""
+    for name in names:
+        v = getattr(config, name)
+        if not isinstance(v, int) or isinstance(v, bool) or v < low:
+            raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+
+
 @dataclass(frozen=True)
 class RealizabilityConfig:
     """Every setting of one realizability measurement (decisions, episodes, seeds, px)."""
@@ -137,23 +146,11 @@ class RealizabilityConfig:
         if self.hidden is not None and (not isinstance(self.hidden, int) or isinstance(self.hidden, bool)
                                         or self.hidden < 1):
             raise ValueError(f"hidden must be an integer >= 1 or None, got {self.hidden!r}")
-        for name in ("train_decisions", "envs", "epochs", "batch"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        for name in ("dagger_decisions", "dagger_epochs"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        for name in ("heldout_decisions", "eval_episodes", "dagger_rounds"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        check_integers(self, ("train_decisions", "envs", "epochs", "batch", "dagger_decisions", "dagger_epochs",
+                              "dagger_first_round"), 1)
+        check_integers(self, ("heldout_decisions", "eval_episodes", "dagger_rounds"), 0)
         if not (self.lr > 0 and np.isfinite(self.lr)):
             raise ValueError(f"lr must be > 0, got {self.lr}")
-        if not isinstance(self.dagger_first_round, int) or isinstance(self.dagger_first_round, bool) \
-                or self.dagger_first_round < 1:
-            raise ValueError(f"dagger_first_round must be an integer >= 1, got {self.dagger_first_round!r}")
         if self.frame_skip is not None and (not isinstance(self.frame_skip, int) or self.frame_skip < 1):
             raise ValueError(f"frame_skip must be an integer >= 1 or None, got {self.frame_skip!r}")
         self.actions()  # validates angles and offsets

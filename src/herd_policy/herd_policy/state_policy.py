@@ -20,7 +20,7 @@ import numpy as np
 
 from herd_policy.expert import SnappedTargetRule
 from herd_policy.model import resolve_model_path
-from herd_policy.state_view import StateViewParams, frame_of, state_vector
+from herd_policy.state_view import StateViewParams, state_vector
 from herd_policy.steering_actions import target_of
 
 
@@ -48,8 +48,7 @@ class StateMLPController(SnappedTargetRule):
         if checked is None:
             self.last_action = None
             return np.zeros(2)
-        frame = frame_of(checked.sheep_pos, checked.goal, self.rule.roadmap, self.rule.params.milestone_distance,
-                         self.frame)
+        frame = self.frame_for(checked)
         x = state_vector(checked, frame, self.rule.space, self.actions, self.view)
         with torch.inference_mode():
             action = int(self.net(torch.from_numpy(x[None])).argmax(dim=1)[0])

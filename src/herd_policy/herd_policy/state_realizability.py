@@ -36,8 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
-from herd_policy.realizability import RealizabilityConfig, agreement, episode_stream, outcome
-from herd_policy.state_view import FRAMES, StateViewParams, frame_of, state_dim, state_vector
+from herd_policy.realizability import RealizabilityConfig, agreement, check_integers, episode_stream, outcome
+from herd_policy.state_view import FRAMES, StateViewParams, state_dim, state_vector
 
 _VIEW_RUN = RealizabilityConfig()  # the local view's measurement: the same scenes, seeds and sizes
 
@@ -73,13 +73,9 @@ class StateRealizabilityConfig:
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
             raise ValueError(f"frame must be one of {FRAMES}, got {self.frame!r}")
-        for name in ("train_decisions", "heldout_decisions", "dagger_decisions", "epochs", "dagger_epochs",
-                     "hidden", "batch", "envs", "eval_episodes"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        if not isinstance(self.dagger_rounds, int) or self.dagger_rounds < 0:
-            raise ValueError(f"dagger_rounds must be an integer >= 0, got {self.dagger_rounds!r}")
+        check_integers(self, ("train_decisions", "heldout_decisions", "dagger_decisions", "epochs", "dagger_epochs",
+                              "hidden", "batch", "envs", "eval_episodes"), 1)
+        check_integers(self, ("dagger_rounds",), 0)
         if not (self.lr > 0 and np.isfinite(self.lr)):
             raise ValueError(f"lr must be > 0, got {self.lr}")
 
@@ -135,9 +131,8 @@ def run(episodes, cfg, sc: StateRealizabilityConfig, net=None, decisions: int | 
         if running.size == 0 or (decisions is not None and total >= decisions):
             break
         obs = [observe(sim, int(i)) for i in running]
-        x = np.stack([state_vector(o, frame_of(o.sheep_pos, o.goal, teachers[i].rule.roadmap,
-                                               teachers[i].rule.params.milestone_distance, sc.frame),
-                                   teachers[i].rule.space, actions, view) for i, o in zip(running, obs)])
+        x = np.stack([state_vector(o, teachers[i].frame_for(o), teachers[i].rule.space, actions, view)
+                      for i, o in zip(running, obs)])
         y = np.array([teachers[i].rule_action(o) for i, o in zip(running, obs)], dtype=np.int64)
         if net is None:
             chosen = y
