@@ -12,6 +12,7 @@ CONSOLE_SCRIPTS = [
     "snapshots = herd_policy.snapshots:main",
     "realizability = herd_policy.realizability:main",
     "state_realizability = herd_policy.state_realizability:main",
+    "state_dqn = herd_policy.state_dqn:main",
 ]
 
 setup(
@@ -46,11 +47,14 @@ setup(
             "snapped-target-complex-milestone = herd_policy.expert:snapped_target_complex_milestone",
             # An MLP clone on the compact state (state_realizability's clone file), tracked (issue 22).
             "state-mlp = herd_policy.state_policy:StateMLPController",
+            # Double DQN on the compact state with such a clone as a fixed prior (state_dqn's policy file).
+            "state-dqn = herd_policy.state_policy:StateDQNController",
         ],
         "herd.controller_nodes": [
             "dqn = herd_policy.policy_node:PolicyNode",
             "dqn-fallback = herd_policy.policy_node:PolicyNode",
             "state-mlp = herd_policy.state_policy_node:StatePolicyNode",
+            "state-dqn = herd_policy.state_policy_node:StatePolicyNode",
         ],
     },
 )

@@ -31,13 +31,24 @@ SHIPPED_CLONE = "state-mlp-milestone-r12.pt"
 class StateMLPController(SnappedTargetRule):
     """An MLP clone on the compact state behind the complex rule's tracker (see the module)."""
 
-    def __init__(self, model: str | None = None, **rule_params):
+    name = "state-mlp"
+    default_model: str | None = SHIPPED_CLONE
+
+    @staticmethod
+    def load(path):
+        """(scores callable on state batches, frame) of a model file."""
         from herd_policy.state_realizability import load_student
 
-        self.model_path = resolve_model_path(model or SHIPPED_CLONE)  # ModelError (a ValueError): not found
-        self.net, frame = load_student(self.model_path)
+        return load_student(path)
+
+    def __init__(self, model: str | None = None, **rule_params):
+        if model is None and self.default_model is None:
+            raise ValueError(f"{self.name} needs a model (a policy file written by its trainer)")
+        self.model_path = resolve_model_path(model or self.default_model)  # ModelError (a ValueError): not found
+        self.net, frame = self.load(self.model_path)
+        name = type(self).name
         super().__init__("complex-steering", frame=frame, **rule_params)
-        self.name = "state-mlp"
+        self.name = name
         self.view = StateViewParams(frame=frame)
         self.last_state: np.ndarray | None = None
 
@@ -57,3 +68,17 @@ class StateMLPController(SnappedTargetRule):
         self.decisions += 1
         self.last_action, self.last_state = action, x
         return self.rule.track(checked, target_of(action, checked.sheep_pos, self.actions, frame.heading))
+
+
+class StateDQNController(StateMLPController):
+    """``state-dqn``: a policy file of ``state_dqn`` (Q + tau log pi0 of its clone prior, greedy),
+    acting exactly as :class:`StateMLPController` does with a clone."""
+
+    name = "state-dqn"
+    default_model = None
+
+    @staticmethod
+    def load(path):
+        from herd_policy.state_dqn import load_policy
+
+        return load_policy(path)
