@@ -31,7 +31,7 @@ test: build
 # one lockstep episode on filter-1, recorded to MCAP; then the bag's own report and pictures.
 DEMO_OUT := out/demo
 demo: build
-	$(ENV) scripts/ros2run herd_sim bringup --controller dqn --scenario filter-1 --seed 0 --episodes 1 \
+	$(ENV) scripts/ros2run herd_sim bringup --controller state-dqn --scenario filter-1 --seed 0 --episodes 1 \
 	    --record $(DEMO_OUT)/run.mcap --out $(DEMO_OUT) --png && \
 	  scripts/ros2run herd_sim bag_info $(DEMO_OUT)/run.mcap && \
 	  scripts/ros2run herd_sim bag_report $(DEMO_OUT)/run.mcap --png $(DEMO_OUT)/report --json $(DEMO_OUT)/report.json

@@ -371,3 +371,19 @@ def test_the_state_mlp_node_matches_the_in_process_controller(tmp_path, tiny_sta
                            timeout=90)
     assert proc.returncode == 4 and "a process died: controller" in proc.stderr, proc.stdout + proc.stderr
     assert "model file not found" in (out / "controller.log").read_text()
+
+
+def test_the_shipped_state_dqn_node_matches_the_in_process_controller(tmp_path):
+    """The shipped learned shepherd (state-dqn, no --model: the shipped policy file) in its node,
+    on the planner node's roadmap: the episode equals the in-process one."""
+    from herd_policy.state_policy import StateDQNController
+
+    proc, summary, _ = bringup(tmp_path, "--controller", "state-dqn", "--scenario", "filter-0", "--seed", "0",
+                               "--max-steps", "300")
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    (ep,) = summary["episodes"]
+    ctl = StateDQNController()
+    (ref,) = in_process(lambda: ctl, "filter-0", [0], 300)
+    assert ep["planner_source"] == "node" and ep["missed_decisions"] == "0"
+    assert (ep["status"], int(ep["steps"])) == (ref.status, ref.steps)
+    assert float(ep["shepherd_path_m"]) == pytest.approx(ref.shepherd_path_m, abs=1e-6)

@@ -1,6 +1,7 @@
 """RL beyond the teacher: double DQN on the compact state with the clone as a fixed prior (issue 22, arm 4).
 
-``state_dqn --out runs/state_dqn --decisions 300000``
+``state_dqn --out runs/state_dqn`` (the defaults are the shipped model's regime; see
+``src/herd_policy/models/state-dqn-filter.md`` for the exact chain that made it)
 
 Fine-tuning a clone with value-based RL usually first unlearns it: a fresh Q head's argmax is
 noise, and the policy falls before the values are learnt (measured here with the CNN in
@@ -50,20 +51,22 @@ from herd_policy.state_view import StateViewParams, state_dim, state_vector
 
 @dataclass(frozen=True)
 class StateDQNConfig:
-    """Every setting of one training run (decisions, seeds, learner, reward)."""
+    """Every setting of one training run (decisions, seeds, learner, reward). The defaults are the
+    regime of the shipped ``state-dqn-filter.pt`` (session 22: tau 0.3, 10-step targets, a target
+    copy every 250 updates, 800,000 decisions; docs/results/state_dqn.md)."""
 
     prior: str = "state-mlp-milestone-r12.pt"
     """The clone file (a bare name: a shipped model; ``herd_policy.model.resolve_model_path``)."""
     scenarios: tuple = ("filter-0", "filter-1")
-    decisions: int = 300_000
+    decisions: int = 800_000
     envs: int = 16
     train_seed: int = 5_000_000
     eval_seed: int = 2_000_000
     eval_episodes: int = 50
     eval_every: int = 50_000
     gamma: float = 0.99
-    n_step: int = 3
-    tau: float = 1.0
+    n_step: int = 10
+    tau: float = 0.3
     """Weight of the prior's log-probabilities in the decision (nats per unit of return)."""
     lr: float = 1e-4
     batch: int = 128
@@ -71,7 +74,7 @@ class StateDQNConfig:
     learn_start: int = 5_000
     update_every: int = 2
     """Decisions per gradient update."""
-    target_every: int = 1_000
+    target_every: int = 250
     """Updates between target-network copies."""
     warmup: int = 50_000
     """Decisions during which the clone alone acts and the targets follow its greedy action:
@@ -348,7 +351,12 @@ def load_policy(path):
     return PriorGreedy(q, prior, tau), frame
 
 
+def _but_length(config: dict) -> dict:
+    return {k: v for k, v in config.items() if k != "decisions"}
+
+
 def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dict:
+    """Train (or, ``resume``, continue the run in ``out``: a longer ``decisions`` extends it)."""
     import torch
 
     from herd_policy.observation import Observer
@@ -369,12 +377,14 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
     replay = Replay(sc.replay, dim, actions.n_actions)
     observer = Observer(PlannerParams())
     out.mkdir(parents=True, exist_ok=True)
-    counters = dict(decisions=0, episodes_started=0, episodes=0, successes=0, wall_s=0.0, next_eval=0)
+    counters = dict(decisions=0, episodes_started=0, episodes=0, successes=0, wall_s=0.0, next_eval=0,
+                    split_s=dict.fromkeys(SPLIT, 0.0))
     curve: list[dict] = []
     if resume and (out / "checkpoint.pt").exists():
         ck = torch.load(out / "checkpoint.pt", map_location="cpu", weights_only=False)
-        if ck["config"] != asdict(sc):
-            raise ValueError(f"{out / 'checkpoint.pt'} was written with another config; start a new --out")
+        if _but_length(ck["config"]) != _but_length(asdict(sc)):
+            raise ValueError(f"{out / 'checkpoint.pt'} was written with another config (only --decisions may "
+                             "change on --resume, to extend a run); start a new --out")
         learner.q.load_state_dict(ck["q"])
         learner.target.load_state_dict(ck["target"])
         learner.opt.load_state_dict(ck["opt"])
@@ -385,6 +395,13 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
         rng = np.random.default_rng([sc.seed, counters["decisions"]])
         log(f"resumed at {counters['decisions']} decisions")
     t0 = time.perf_counter() - counters["wall_s"]
+    clock = time.perf_counter
+    split = counters.setdefault("split_s", dict.fromkeys(SPLIT, 0.0))
+
+    def tick(phase: str, since: float) -> float:
+        now = clock()
+        split[phase] += now - since
+        return now
 
     # Episodes j = episodes_started, ... so a resumed run draws fresh ones, not the same again.
     def stream():
@@ -441,12 +458,17 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
 
     while counters["decisions"] < sc.decisions:
         if counters["decisions"] >= counters["next_eval"]:
-            eval_row()
+            t = clock()
+            if not curve or curve[-1]["decisions"] != counters["decisions"]:  # (a resumed run's last row)
+                eval_row()
             counters["next_eval"] += sc.eval_every
             checkpoint()
+            split["eval"] += clock() - t
+        t = clock()
         obs = [observe(sim, i) for i in range(sc.envs)]
         x = np.stack([state_vector(o, tracks[i].frame_for(o), tracks[i].rule.space, actions, view)
                       for i, o in enumerate(obs)])
+        t = tick("state", t)
         with torch.inference_mode():
             xt = torch.from_numpy(x)
             lp_t = learner.policy.log_prior(xt)
@@ -460,9 +482,12 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
         for i in explore:
             p = np.exp(lp[i].astype(np.float64))
             chosen[i] = rng.choice(len(p), p=p / p.sum())
+        t = tick("act", t)
         for i in range(sc.envs):
             force[i] = tracks[i].track(obs[i], int(chosen[i]))
+        t = tick("track", t)
         sim.step(force)
+        t = tick("sim", t)
         new_phi = potential(observer, worlds, sim.state.sheep_pos, phi)
         reward = -sc.time_cost + (phi - new_phi) / sc.progress_scale
         for i in range(sc.envs):
@@ -488,11 +513,13 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
             worlds[i] = spec.scene.world
             force[i] = 0.0
             phi[i] = potential(observer, [worlds[i]], sim.state.sheep_pos[i:i + 1], np.zeros(1))[0]
+        t = tick("reward", t)
         if replay.size >= max(sc.learn_start, sc.batch):
             for _ in range(max(1, sc.envs // sc.update_every)):
                 loss, q = learner.update(replay.sample(rng, sc.batch))
                 losses.append(loss)
                 qs.append(q)
+        tick("update", t)
     if not curve or curve[-1]["decisions"] != counters["decisions"]:
         eval_row()
     checkpoint()
@@ -500,6 +527,12 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
                "counters": counters, "wall_s": time.perf_counter() - t0}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+SPLIT = ("state", "act", "track", "sim", "reward", "update", "eval")
+"""Phases of the wall time in ``summary.json``'s ``counters.split_s``: the frame and the compact
+state, the nets' decision (and exploration, replay rows), the tracker, the simulator, the reward
+and episode ends, the gradient updates, the evaluations and checkpoints."""
 
 
 def build_parser() -> argparse.ArgumentParser:

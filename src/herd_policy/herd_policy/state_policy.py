@@ -26,6 +26,8 @@ from herd_policy.steering_actions import target_of
 
 SHIPPED_CLONE = "state-mlp-milestone-r12.pt"
 """The clone ``state-mlp`` loads when given none: 12 DAgger rounds in the milestone frame."""
+SHIPPED_DQN = "state-dqn-filter.pt"
+"""The policy ``state-dqn`` loads when given none: double DQN with that clone as prior (session 22)."""
 
 
 class StateMLPController(SnappedTargetRule):
@@ -72,10 +74,11 @@ class StateMLPController(SnappedTargetRule):
 
 class StateDQNController(StateMLPController):
     """``state-dqn``: a policy file of ``state_dqn`` (Q + tau log pi0 of its clone prior, greedy),
-    acting exactly as :class:`StateMLPController` does with a clone."""
+    acting exactly as :class:`StateMLPController` does with a clone; by default the shipped
+    :data:`SHIPPED_DQN`, the project's best learned shepherd (docs/results/state_dqn.md)."""
 
     name = "state-dqn"
-    default_model = None
+    default_model = SHIPPED_DQN
 
     @staticmethod
     def load(path):

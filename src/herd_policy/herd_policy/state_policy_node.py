@@ -3,8 +3,8 @@
 ``ros2 run herd_sim controller state-mlp --ros-args -p model:=CLONE`` (or ``bringup --controller
 state-mlp --model CLONE``): the same topics and lockstep answers as every controller node
 (``herd_sim.controller_node``), driving a :class:`herd_policy.state_policy.StateMLPController` (a clone) or, as ``state-dqn``, a
-:class:`~herd_policy.state_policy.StateDQNController` (a ``state_dqn`` policy file, which it
-needs). A missing or corrupt file stops the node at start-up with a message naming the file.
+:class:`~herd_policy.state_policy.StateDQNController` (a ``state_dqn`` policy file; by default the
+shipped ``state-dqn-filter.pt``). A missing or corrupt file stops the node at start-up with a message naming the file.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from herd_sim.controller_node import ControllerNode
 
 CONTROLLERS = {"state-mlp": StateMLPController, "state-dqn": StateDQNController}
 MODEL_HELP = {"state-mlp": "state_realizability clone file ('' = the shipped state-mlp-milestone-r12.pt)",
-              "state-dqn": "state_dqn policy file (policy.pt)"}
+              "state-dqn": "state_dqn policy file ('' = the shipped state-dqn-filter.pt)"}
 
 
 class StatePolicyNode(ControllerNode):

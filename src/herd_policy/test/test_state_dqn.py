@@ -75,7 +75,7 @@ def test_bad_settings_are_refused_by_name(field, value):
 
 def _tiny(tiny_state_clone, **kw):
     base = dict(prior=str(tiny_state_clone), decisions=64, envs=4, eval_episodes=1, eval_every=32, max_steps=60,
-                learn_start=16, batch=8, replay=500, warmup=16, hidden=16, target_every=5)
+                learn_start=16, batch=8, replay=500, warmup=16, hidden=16, target_every=5, n_step=3)
     base.update(kw)
     return StateDQNConfig(**base)
 
@@ -94,13 +94,13 @@ def test_a_tiny_run_trains_checkpoints_resumes_and_writes_a_policy_the_controlle
     assert [r["decisions"] for r in s["curve"]] == [0, 32]
     ck = torch.load(out / "checkpoint.pt", weights_only=False)
     assert ck["counters"]["decisions"] == 32 and ck["replay"]["size"] > 0 and ck["updates"] > 0
-    # resume with a longer run: the curve goes on from the checkpoint
+    # resume with a longer run: the curve goes on from the checkpoint; other changes are refused
     with pytest.raises(ValueError, match="another config"):
         train(_tiny(tiny_state_clone, decisions=32, tau=2.0), out, resume=True, log=lambda m: None)
-    s = train(_tiny(tiny_state_clone, decisions=64), tmp_path / "run2", log=lambda m: None)
-    assert s["curve"][-1]["decisions"] == 64
+    s = train(_tiny(tiny_state_clone, decisions=64), out, resume=True, log=lambda m: None)
+    assert [r["decisions"] for r in s["curve"]] == [0, 32, 64]
     policy, frame = load_policy(out / "policy.pt")
-    assert frame == "milestone" and policy.tau == 1.0
+    assert frame == "milestone" and policy.tau == 0.3
     # the controller acts as the trainer's evaluation does, episode for episode
     assert "state-dqn" in available()
     sc = StateRealizabilityConfig(max_steps=120, envs=4)
@@ -112,8 +112,9 @@ def test_a_tiny_run_trains_checkpoints_resumes_and_writes_a_policy_the_controlle
     results, _ = run_batch(episodes, ctrls, cfg)
     assert sorted((r["scenario"], r["seed"], r["status"], r["steps"]) for r in measured) == \
         sorted((r.scenario, r.seed, r.status, r.steps) for r in results)
-    with pytest.raises(ValueError, match="needs a model"):
-        StateDQNController()
+    shipped = StateDQNController()  # the shipped policy, from the installed share folder
+    assert shipped.model_path.name == "state-dqn-filter.pt" and shipped.frame == "milestone"
+    assert shipped.net.tau == 0.3
 
 
 def test_resume_continues_where_the_checkpoint_stopped(tiny_state_clone, tmp_path):
