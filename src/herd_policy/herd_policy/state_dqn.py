@@ -154,6 +154,11 @@ class PriorGreedy:
         return self.q(x) + self.tau * self.log_prior(x)
 
 
+def config_sha256(sc: StateDQNConfig) -> str:
+    """sha256 of the config as sorted-key JSON (the model card's config hash)."""
+    return hashlib.sha256(json.dumps(asdict(sc), sort_keys=True).encode()).hexdigest()
+
+
 def file_sha256(path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
@@ -523,7 +528,9 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
     if not curve or curve[-1]["decisions"] != counters["decisions"]:
         eval_row()
     checkpoint()
-    summary = {"config": asdict(sc), "prior_sha256": file_sha256(learner.prior_path), "curve": curve,
+    summary = {"config": asdict(sc), "config_sha256": config_sha256(sc),
+               "prior_sha256": file_sha256(learner.prior_path),
+               "curve": curve,
                "counters": counters, "wall_s": time.perf_counter() - t0}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary

@@ -137,3 +137,10 @@ def test_the_command_line_refuses_a_missing_or_foreign_prior(tmp_path, capsys, t
     bad.write_bytes(b"not torch")
     with pytest.raises(ValueError, match="bad.pt"):
         load_policy(bad)
+
+
+def test_the_defaults_are_the_shipped_models_regime():
+    """state-dqn-filter.md's config hash: `state_dqn` with no flags trains the shipped regime."""
+    from herd_policy.state_dqn import config_sha256
+
+    assert config_sha256(StateDQNConfig()).startswith("b2d7ff1441ce5fab")
