@@ -14,9 +14,7 @@ if [[ ! -f "$clone" ]]; then
     --dagger-rounds 12 --no-teacher-eval
 fi
 rl_args=(--out "$rl" --prior "$(realpath "$clone")" --tau 0.3 --n-step 10 --target-every 250)
-if [[ ! -f "$rl/checkpoint.pt" ]]; then
-  scripts/ros2run herd_policy state_dqn "${rl_args[@]}" --decisions 400000
-fi
+# --resume starts afresh when there is no checkpoint yet, and otherwise continues (or finds it done).
 scripts/ros2run herd_policy state_dqn "${rl_args[@]}" --decisions 400000 --resume
 scripts/ros2run herd_policy state_dqn "${rl_args[@]}" --decisions 800000 --resume
 echo "policy: $rl/policy.pt (evaluate --controller state-dqn --model $rl/policy.pt)"

@@ -40,7 +40,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -107,12 +107,14 @@ class StateDQNConfig:
         if self.batch > self.replay:
             raise ValueError(f"batch ({self.batch}) must not exceed replay ({self.replay})")
 
-    def sim_config(self):
-        from herd_sim.evaluate import build_config
-        from herd_sim.params import SimConfig
+    def realizability(self, frame: str = "milestone"):
+        """The measurement config whose episodes, tracker and closed loop this run shares: the
+        scenes, environments, step limit and evaluation seeds (the prior's ``frame``)."""
+        from herd_policy.state_realizability import StateRealizabilityConfig
 
-        base = SimConfig()
-        return build_config(max_steps=self.max_steps or base.episode.max_steps, fear=base.sheep.fear)
+        return StateRealizabilityConfig(frame=frame, scenarios=tuple(self.scenarios), envs=self.envs,
+                                        max_steps=self.max_steps, eval_seed=self.eval_seed,
+                                        eval_episodes=self.eval_episodes)
 
 
 def q_network(dim: int, n_actions: int, hidden: int):
@@ -261,6 +263,7 @@ class Learner:
 
         self.prior_path = resolve_model_path(sc.prior)
         self.prior, self.frame = load_student(self.prior_path)
+        self.prior_sha256 = file_sha256(self.prior_path)
         for p in self.prior.parameters():
             p.requires_grad_(False)
         self.q = q_network(dim, n_actions, sc.hidden)
@@ -302,19 +305,12 @@ class Learner:
         return float(loss.detach()), float(q.detach().mean())
 
 
-def evaluate(learner: Learner, sc: StateDQNConfig, cfg) -> dict:
-    """The greedy policy on ``eval_episodes`` seeds per scenario from ``eval_seed`` (the
-    measurement's closed loop: same tracker, same frame)."""
-    from herd_policy.state_realizability import StateRealizabilityConfig, closed_loop
+def evaluate(learner: Learner, rc, cfg) -> dict:
+    """The greedy policy on ``rc.eval_episodes`` seeds per scenario from ``rc.eval_seed`` (the
+    measurement's closed loop: same tracker, same frame; no teacher labels)."""
+    from herd_policy.state_realizability import closed_loop
 
-    rc = StateRealizabilityConfig(frame=learner.frame, scenarios=tuple(sc.scenarios), eval_seed=sc.eval_seed,
-                                  eval_episodes=sc.eval_episodes, envs=sc.envs, max_steps=sc.max_steps)
-    import torch
-
-    with torch.inference_mode():
-        out = closed_loop(cfg, rc, learner.policy)
-    out.pop("own_states", None)
-    return out
+    return closed_loop(cfg, rc, learner.policy, label=False)
 
 
 def save_policy(path, learner: Learner, dim: int) -> None:
@@ -326,7 +322,7 @@ def save_policy(path, learner: Learner, dim: int) -> None:
     torch.save({"kind": "state-dqn", "q": learner.q.state_dict(), "prior": learner.prior.state_dict(),
                 "dim": int(dim), "hidden": int(learner.sc.hidden), "prior_hidden": prior_hidden,
                 "tau": float(learner.sc.tau), "frame": learner.frame, "prior_file": Path(learner.prior_path).name,
-                "prior_sha256": file_sha256(learner.prior_path)}, path)
+                "prior_sha256": learner.prior_sha256}, path)
 
 
 def load_policy(path):
@@ -365,19 +361,18 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
     import torch
 
     from herd_policy.observation import Observer
-    from herd_policy.state_realizability import StateRealizabilityConfig
     from herd_planner.params import PlannerParams
     from herd_sim.control import observe
     from herd_sim.episode import HerdSim
 
     torch.manual_seed(sc.seed)
     rng = np.random.default_rng(sc.seed)
-    cfg = sc.sim_config()
-    rc = StateRealizabilityConfig(scenarios=tuple(sc.scenarios), envs=sc.envs, max_steps=sc.max_steps)
+    rc = sc.realizability()
+    cfg = rc.sim_config()
     actions = rc.actions()
     dim = state_dim(cfg.n_sheep, actions)
     learner = Learner(sc, dim, actions.n_actions)
-    rc = replace(rc, frame=learner.frame)
+    rc = sc.realizability(learner.frame)
     view = StateViewParams(frame=learner.frame)
     replay = Replay(sc.replay, dim, actions.n_actions)
     observer = Observer(PlannerParams())
@@ -448,7 +443,7 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
             w.writerows(curve)
 
     def eval_row() -> None:
-        res = evaluate(learner, sc, cfg)
+        res = evaluate(learner, rc, cfg)
         row = dict(decisions=counters["decisions"], updates=learner.updates, episodes=counters["episodes"],
                    train_success=counters["successes"] / max(counters["episodes"], 1),
                    loss=float(np.mean(losses)) if losses else None, mean_q=float(np.mean(qs)) if qs else None, wall_s=round(time.perf_counter() - t0, 1))
@@ -529,7 +524,7 @@ def train(sc: StateDQNConfig, out: Path, resume: bool = False, log=print) -> dic
         eval_row()
     checkpoint()
     summary = {"config": asdict(sc), "config_sha256": config_sha256(sc),
-               "prior_sha256": file_sha256(learner.prior_path),
+               "prior_sha256": learner.prior_sha256,
                "curve": curve,
                "counters": counters, "wall_s": time.perf_counter() - t0}
     (out / "summary.json").write_text(json.dumps(summary, indent=1))

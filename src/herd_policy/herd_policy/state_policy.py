@@ -34,7 +34,7 @@ class StateMLPController(SnappedTargetRule):
     """An MLP clone on the compact state behind the complex rule's tracker (see the module)."""
 
     name = "state-mlp"
-    default_model: str | None = SHIPPED_CLONE
+    default_model: str = SHIPPED_CLONE
 
     @staticmethod
     def load(path):
@@ -44,8 +44,6 @@ class StateMLPController(SnappedTargetRule):
         return load_student(path)
 
     def __init__(self, model: str | None = None, **rule_params):
-        if model is None and self.default_model is None:
-            raise ValueError(f"{self.name} needs a model (a policy file written by its trainer)")
         self.model_path = resolve_model_path(model or self.default_model)  # ModelError (a ValueError): not found
         self.net, frame = self.load(self.model_path)
         name = type(self).name

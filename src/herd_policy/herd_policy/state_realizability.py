@@ -106,9 +106,10 @@ def student(dim: int, n_actions: int, hidden: int):
                          nn.Linear(hidden, n_actions))
 
 
-def run(episodes, cfg, sc: StateRealizabilityConfig, net=None, decisions: int | None = None):
+def run(episodes, cfg, sc: StateRealizabilityConfig, net=None, decisions: int | None = None, label: bool = True):
     """Episodes from ``episodes`` (``sc.envs`` at a time): the teacher acts (``net`` None) or the
-    student acts greedily with the teacher labelling. Returns (states (T, D), labels (T,),
+    student acts greedily with the teacher labelling (``label`` False: no labels, the labels
+    returned are -1; the student's episodes are the same). Returns (states (T, D), labels (T,),
     finished episodes)."""
     import torch
 
@@ -133,7 +134,10 @@ def run(episodes, cfg, sc: StateRealizabilityConfig, net=None, decisions: int | 
         obs = [observe(sim, int(i)) for i in running]
         x = np.stack([state_vector(o, teachers[i].frame_for(o), teachers[i].rule.space, actions, view)
                       for i, o in zip(running, obs)])
-        y = np.array([teachers[i].rule_action(o) for i, o in zip(running, obs)], dtype=np.int64)
+        if label or net is None:
+            y = np.array([teachers[i].rule_action(o) for i, o in zip(running, obs)], dtype=np.int64)
+        else:
+            y = np.full(len(running), -1, dtype=np.int64)
         if net is None:
             chosen = y
         else:
@@ -191,15 +195,15 @@ def predict(net, x: np.ndarray) -> np.ndarray:
         return net(torch.from_numpy(x)).argmax(dim=1).numpy() if len(x) else np.zeros(0, np.int64)
 
 
-def closed_loop(cfg, sc: StateRealizabilityConfig, net=None) -> dict:
+def closed_loop(cfg, sc: StateRealizabilityConfig, net=None, label: bool = True) -> dict:
     """Success and times on the evaluation seeds (the teacher when ``net`` is None), with the
-    teacher's agreement on the student's own states."""
+    teacher's agreement on the student's own states (``label`` False: without it)."""
     from herd_sim.episode import make_episode
 
     eps = [make_episode(kind, sc.eval_seed + j, cfg) for kind in sc.scenarios for j in range(sc.eval_episodes)]
-    x, y, results = run(eps, cfg, sc, net=net)
+    x, y, results = run(eps, cfg, sc, net=net, label=label)
     out = outcome(results, sc.scenarios)
-    if net is not None:
+    if net is not None and label:
         out["own_states"] = agreement(predict(net, x), y, sc)
     return out
 
